@@ -1,0 +1,33 @@
+"""torch_demoopt: demonstrations -> modified REPS over sliding windows -> movement primitives.
+
+Where things live:
+    distributions/  trajectory Gaussians, KL (eq. 2.3), fitting d from demos
+    demos/          loading and time-normalising demonstrations (npz, csv, LASA)
+    optim/          REPS dual and update (reps.py), windows, merges (merge.py), the loop
+    scene/, costs/  signed distance fields and the obstacle reward (eq. 3.2)
+    promp/          ProMPs (section 2.5.2): fit, condition, from a trajectory Gaussian
+    robots/         planar 2-link arm, KUKA iiwa chain (forward kinematics)
+"""
+
+from torch_demoopt.distributions.fit import Regularization, fit_trajectory_gaussian
+from torch_demoopt.distributions.gaussian import TrajectoryGaussian
+from torch_demoopt.errors import UserInputError
+from torch_demoopt.optim.optimize import (
+    MergeConfig,
+    OptimizationResult,
+    OptimizerConfig,
+    WindowConfig,
+    optimize,
+)
+
+__all__ = [
+    "MergeConfig",
+    "OptimizationResult",
+    "OptimizerConfig",
+    "Regularization",
+    "TrajectoryGaussian",
+    "UserInputError",
+    "WindowConfig",
+    "fit_trajectory_gaussian",
+    "optimize",
+]

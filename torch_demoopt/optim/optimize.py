@@ -1,0 +1,277 @@
+"""The optimisation loop: modified REPS over sliding windows (seed sections 3.1.2-3.1.3).
+
+`optimize` knows nothing of scenes, robots or logging: it receives the demonstration
+distribution, a per-step reward callable and an optional per-iteration callback.
+
+Two ways to run the windows (``WindowConfig.coupled``):
+
+* **coupled** (default, ours). One global Gaussian q. Every iteration draws N whole
+  trajectories from q, gives each window its own reward (the sum of the per-step rewards
+  over its steps), its own dual, eta and update (all windows as one batched step), and
+  assembles the W updated windows back into one global Gaussian by the Gauss-Markov
+  ``chain`` merge. Neighbouring windows see the *same* sample trajectories, so they agree on
+  which side of an obstacle to pass, and each iteration optimises the very distribution
+  that is returned: the merge cannot lose the obstacle afterwards. This is the seed's
+  sliding window (each window's KL and reward are local) with the disagreement problem of
+  NOTES-method.md designed out.
+* **independent** (the seed's pseudo code). Every window has its own policy and samples and
+  is optimised on its own; the windows are merged once at the end with ``merge.kind``.
+
+In both modes ``merge.kind`` builds the returned distribution from the final windows.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+from tqdm.auto import tqdm
+
+from torch_demoopt.distributions.fit import uncorrelated_start
+from torch_demoopt.distributions.gaussian import TrajectoryGaussian
+from torch_demoopt.errors import UserInputError
+from torch_demoopt.optim.homotopy import side_selector
+from torch_demoopt.optim.merge import MERGES, MergeInfo, chain_merge, merge_windows
+from torch_demoopt.optim.reps import reps_step
+from torch_demoopt.optim.windows import Windows
+
+# per-step rewards: trajectories (N, T', D) -> (N, T'); must be pointwise in time
+RewardFn = Callable[[Tensor], Tensor]
+Callback = Callable[[int, dict, Tensor], None]
+
+
+@dataclass
+class OptimizerConfig:
+    """Parameters of the modified REPS (names are the Hydra keys `optimizer.*`).
+
+    B: weight of KL(p || d) against the reward (seed eq. 3.3).
+    epsilon: bound on KL(p || q) per window and iteration [nats].
+    samples: rollouts per iteration (N).
+    iterations: iteration cap.
+    zeta: exploration added to diag(Sigma_D) at the start, relative to the data variance.
+    tol: relative change of the objective (reward - B KL) between two blocks of
+        `patience` iterations below which the run counts as converged.
+    patience: block length for the convergence test.
+    """
+
+    B: float = 1.0
+    epsilon: float = 2.0
+    samples: int = 200
+    iterations: int = 100
+    zeta: float = 0.1
+    tol: float = 1e-3
+    patience: int = 10
+
+
+@dataclass
+class WindowConfig:
+    """size: points (11) or fraction of T ("3/15"); stride: steps between window starts;
+    coupled: optimise all windows on shared samples of one global policy (ours) or
+    independently (the seed)."""
+
+    size: str = "11"
+    stride: int = 1
+    coupled: bool = True
+
+
+@dataclass
+class MergeConfig:
+    """kind: "chain" (ours), "average" (eq. 3.25) or "blend" (seed pseudo code).
+    samples / mismatch: used by "blend"."""
+
+    kind: str = "chain"
+    samples: int = 1000
+    mismatch: float = 3.0
+
+
+@dataclass
+class OptimizationResult:
+    """What `optimize` returns.
+
+    final: merged optimised distribution, mean (T, D), covariance (T*D, T*D).
+    demos: the demonstration distribution d it was optimised against.
+    initial: the starting policy.
+    windows: the final window distributions, batch (W,).
+    history: per-iteration tensors (iterations,), keyed by TensorBoard tag.
+    status: "converged" or "max_iterations".
+    """
+
+    final: TrajectoryGaussian
+    demos: TrajectoryGaussian
+    initial: TrajectoryGaussian
+    windows: TrajectoryGaussian
+    window_starts: Tensor
+    history: dict[str, Tensor]
+    status: str
+    iterations: int
+    seconds: float
+    merge: MergeInfo
+    eta: Tensor = field(repr=False, default=None)
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+
+def validate(config: OptimizerConfig, window: WindowConfig, merge: MergeConfig, T: int, D: int) -> Windows:  # noqa: N803
+    """Check every parameter against the problem; return the window layout."""
+    if not (isinstance(config.B, (int, float)) and math.isfinite(config.B) and config.B >= 0):
+        raise UserInputError(f"optimizer.B={config.B} must be a finite number >= 0")
+    if not (math.isfinite(config.epsilon) and config.epsilon > 0):
+        raise UserInputError(f"optimizer.epsilon={config.epsilon} must be > 0 (a KL bound in nats)")
+    if config.iterations < 1:
+        raise UserInputError(f"optimizer.iterations={config.iterations} must be >= 1")
+    if config.patience < 1 or config.tol < 0:
+        raise UserInputError("optimizer.patience must be >= 1 and optimizer.tol >= 0")
+    windows = Windows.build(T, window.size, window.stride)
+    dim = windows.size * D
+    if config.samples <= dim:
+        raise UserInputError(
+            f"optimizer.samples={config.samples} must exceed the window dimension "
+            f"{windows.size} steps x {D} DoF = {dim}, or the covariance update is singular"
+        )
+    if merge.kind not in MERGES:
+        raise UserInputError(f"merge.kind={merge.kind!r} is unknown; choose one of {list(MERGES)}")
+    if merge.kind == "blend" and merge.samples < 2:
+        raise UserInputError(f"merge.samples={merge.samples} must be >= 2")
+    return windows
+
+
+def optimize(
+    demos: TrajectoryGaussian,
+    reward_fn: RewardFn,
+    config: OptimizerConfig | None = None,
+    window: WindowConfig | None = None,
+    merge: MergeConfig | None = None,
+    generator: torch.Generator | None = None,
+    init: TrajectoryGaussian | None = None,
+    callback: Callback | None = None,
+    progress: bool = False,
+) -> OptimizationResult:
+    """Optimise a trajectory distribution to maximise reward while staying close to `demos`.
+
+    Args:
+        demos: d, mean (T, D), covariance (T*D, T*D).
+        reward_fn: (N, T', D) trajectories -> (N, T') per-step rewards (<= 0 for costs).
+        config, window, merge: parameters (defaults: the dataclass defaults).
+        generator: randomness of the rollouts.
+        init: starting policy; default: demo mean with diag(Sigma_D) + zeta (seed 3.1.3).
+        callback: called after every iteration with (iteration, stats, samples).
+        progress: show a progress bar.
+    """
+    config = config or OptimizerConfig()
+    window = window or WindowConfig()
+    merge = merge or MergeConfig()
+    T, D = demos.T, demos.D  # noqa: N806
+    windows = validate(config, window, merge, T, D)
+    W, S, N = windows.W, windows.size, config.samples  # noqa: N806
+    m = S * D
+    start_time = time.perf_counter()
+
+    q0 = init if init is not None else uncorrelated_start(demos, config.zeta)
+    d_w = demos.windows(windows.starts.to(demos.mean.device), S)
+    d_mean, d_cov = d_w.flat_mean, d_w.covariance
+    steps = windows.steps().to(demos.mean.device)
+
+    q_global = q0
+    q_w = q0.windows(windows.starts.to(demos.mean.device), S)
+    eta = None
+    hist: dict[str, list[float]] = {k: [] for k in (
+        "reward/mean", "kl/demos", "reps/eta", "reps/ess", "reps/kl_step", "reps/step_fraction")}
+    objective: list[float] = []
+    status = "max_iterations"
+    it = 0
+    bar = tqdm(range(config.iterations), disable=not progress, desc="REPS", leave=False)
+    for it in bar:
+        if window.coupled:
+            x = q_global.sample(N, generator)  # (N, T, D)
+            r = reward_fn(x)  # (N, T)
+            _check_reward(r, (N, T))
+            reward = windows.sum_over_windows(r)  # (W, N)
+            active_t = (r != 0).any(0)  # (T,)
+            active = active_t[steps]  # (W, S)
+            xw = windows.gather(x).reshape(W, N, m)
+            total_reward = r.sum(-1).mean()
+            select = side_selector(x, active_t, windows, q_global.mean, reward_fn)
+        else:
+            xw4 = q_w.sample(N, generator)  # (W, N, S, D)
+            r = reward_fn(xw4.reshape(W * N, S, D))
+            _check_reward(r, (W * N, S))
+            r = r.reshape(W, N, S)
+            reward = r.sum(-1)
+            active = (r != 0).any(1)  # (W, S)
+            xw = xw4.reshape(W, N, m)
+            x = xw4
+            select = None  # the seed's independent windows: no shared decision
+            total_reward = reward.mean(1).sum() * T / (W * S)  # window sums, rescaled
+        active = active.repeat_interleave(D, dim=-1)  # (W, m)
+        new_mean, new_cov, info = reps_step(
+            xw, reward, active, q_w.flat_mean, q_w.covariance, d_mean, d_cov,
+            config.B, config.epsilon, eta, select,
+        )
+        eta = info.eta
+        if window.coupled:
+            q_global, _ = chain_merge(new_mean, new_cov, windows, D)
+            q_w = q_global.windows(windows.starts.to(demos.mean.device), S)
+            kl_d = q_global.kl(demos)
+        else:
+            q_w = TrajectoryGaussian.from_flat(new_mean, new_cov, D)
+            kl_d = q_w.kl(d_w).sum()
+        stats = {
+            "reward/mean": float(total_reward),
+            "kl/demos": float(kl_d),
+            "reps/eta": float(info.eta.mean()),
+            "reps/ess": float(info.ess.min()),
+            "reps/kl_step": float(info.kl_step.max()),
+            "reps/step_fraction": float(info.step_fraction.min()),
+        }
+        for k, v in stats.items():
+            hist[k].append(v)
+        objective.append(stats["reward/mean"] - config.B * stats["kl/demos"])
+        if not all(math.isfinite(v) for v in stats.values()):
+            raise FloatingPointError(f"non-finite optimisation statistics at iteration {it}: {stats}")
+        if callback is not None:
+            callback(it, stats, x)
+        if progress:
+            bar.set_postfix(reward=f"{stats['reward/mean']:.3g}", kl=f"{stats['kl/demos']:.3g}")
+        if _converged(objective, config.patience, config.tol):
+            status = "converged"
+            break
+    bar.close()
+
+    final, merge_info = merge_windows(
+        merge.kind, q_w.flat_mean, q_w.covariance, windows, D, generator, merge.samples,
+        merge.mismatch,
+    )
+    return OptimizationResult(
+        final=final,
+        demos=demos,
+        initial=q0,
+        windows=q_w,
+        window_starts=windows.starts,
+        history={k: torch.tensor(v, dtype=torch.float64) for k, v in hist.items()},
+        status=status,
+        iterations=it + 1,
+        seconds=time.perf_counter() - start_time,
+        merge=merge_info,
+        eta=eta,
+    )
+
+
+def _check_reward(r: Tensor, shape: tuple[int, int]) -> None:
+    if tuple(r.shape) != shape:
+        raise ValueError(f"reward_fn must return per-step rewards of shape {shape}, got {tuple(r.shape)}")
+    if not bool(torch.isfinite(r).all()):
+        raise FloatingPointError("reward_fn returned NaN or inf")
+
+
+def _converged(objective: list[float], patience: int, tol: float) -> bool:
+    if len(objective) < 2 * patience:
+        return False
+    recent = sum(objective[-patience:]) / patience
+    before = sum(objective[-2 * patience : -patience]) / patience
+    return abs(recent - before) <= tol * max(abs(recent), abs(before), 1.0)

@@ -1,0 +1,259 @@
+"""Modified REPS: one policy update for a batch of windows (seed eqs. 3.3-3.23).
+
+Problem (3.3), per window: maximise E_p[R] - B KL(p || d) subject to KL(p || q) <= epsilon.
+Its solution (3.7) is p(x) ∝ exp(R(x) / (B + eta)) d(x)^a q(x)^(1 - a), a = B / (B + eta),
+with eta the minimiser of the sample dual (3.17)
+
+    D(eta) = eta eps + (B + eta) log (1/N) sum_i exp(f_i / (B + eta)),  f_i = R_i + B (log d - log q)(x_i)
+
+and the per-sample weights (3.23) w_i ∝ exp(f_i / (B + eta)).
+
+What this module adds to the seed, and why (each a hole the seed leaves open):
+
+* **Dual solver.** D is convex in tau = B + eta and dD/dtau = eps - KL(w || uniform), so
+  eta* is the root of a monotone function: a bracketed Newton iteration on log tau, with
+  bisection as fall-back, batched over windows. eta* = 0 when the bound is inactive
+  (KL of the tau = B weights already <= eps). Log-sum-exp keeps it stable for any scale.
+
+* **Rao-Blackwellised update.** The seed fits the new Gaussian by weighted ML from the
+  weights (3.21-3.22). With few demos the density ratio d/q over a 20-80 dimensional window
+  is extremely uneven, the effective sample size collapses, and the fit loses the variance
+  of the demos even where no obstacle is near (NOTES-method.md, facts 3 and 7). But the
+  d- and q-part of the solution is a Gaussian in closed form: g_a ∝ d^a q^(1-a) (precisions
+  and precision-weighted means interpolate). The reward only depends on the *active*
+  coordinates A (the time steps where some sample is penalised: the hinge of eq. 3.2 is
+  exactly zero elsewhere). Hence p(x) = g_a(x_F | x_A) p(x_A) exactly, and only p(x_A) is
+  estimated from samples, with weights exp(R / tau) g_a(x_A) / q(x_A) on the
+  low-dimensional active marginal. With no active step the update is exactly g_a, so the
+  policy converges to the demo distribution deterministically (seed Figs. 3.7-3.8); with
+  every step active it is exactly the seed's weighted ML update.
+
+* **KL guard.** The bound holds for the sample distribution at eta*; the fitted Gaussian
+  can still step further. Where KL(p || q) > eps the step is shortened by moment
+  interpolation between q and p (always a valid covariance) until it holds.
+
+The analytic parts use the eigen-decomposition of d in q's whitened coordinates: with
+q = N(0, I) there, d = N(beta, diag(s)), and every quantity of g_a is elementwise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from torch_demoopt.distributions.gaussian import kl_divergence, weighted_moments
+from torch_demoopt.distributions.linalg import (
+    cholesky,
+    masked_inverse,
+    masked_log_prob,
+    symmetrize,
+)
+
+_GUARD_STEPS = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125, 0.0)
+
+
+def reps_dual(eta: Tensor, f: Tensor, B: float, epsilon: float) -> Tensor:  # noqa: N803
+    """Sample dual of seed eq. 3.17.
+
+    Args:
+        eta: (W,) or (W, E) Lagrange multipliers >= 0.
+        f: (W, N) R_i + B (log d(x_i) - log q(x_i)).
+    Returns:
+        D(eta), same shape as eta.
+    """
+    tau = B + eta
+    n = f.shape[-1]
+    fb = f if eta.dim() == 1 else f[:, None, :]  # (W, [E,] N)
+    fs = fb / tau[..., None]
+    lse = torch.logsumexp(fs, -1) - math.log(n)
+    return eta * epsilon + tau * lse
+
+
+def reps_weights(f: Tensor, tau: Tensor) -> Tensor:
+    """Normalised weights of seed eq. 3.23: (W, N) f and (W,) tau = B + eta -> (W, N)."""
+    return torch.softmax(f / tau[..., None], -1)
+
+
+def _weights_kl(f: Tensor, tau: Tensor) -> tuple[Tensor, Tensor]:
+    """KL(w || uniform) and Var_w(f) / tau^2 for the weights at tau."""
+    logw = torch.log_softmax(f / tau[..., None], -1)
+    w = logw.exp()
+    kl = (w * logw).sum(-1) + math.log(f.shape[-1])
+    mean = (w * f).sum(-1, keepdim=True)
+    var = (w * (f - mean).square()).sum(-1)
+    return kl, var / tau.square()
+
+
+def solve_dual(
+    f: Tensor,
+    B: float,  # noqa: N803
+    epsilon: float,
+    eta_init: Tensor | None = None,
+    max_iter: int = 60,
+    rtol: float = 1e-6,
+) -> Tensor:
+    """eta* = argmin_{eta >= 0} of the dual (3.17), batched over windows.
+
+    Args:
+        f: (W, N) R_i + B (log d - log q)(x_i).
+        eta_init: (W,) warm start (the previous iteration's eta).
+    Returns:
+        (W,) eta* >= 0.
+    """
+    W = f.shape[0]  # noqa: N806
+    tiny = f.new_tensor(1e-12 if f.dtype == torch.float64 else 1e-6)
+    f = f - f.amax(-1, keepdim=True)  # the weights do not change; keeps exp finite
+    tau_min = torch.full((W,), max(B, 0.0), dtype=f.dtype, device=f.device).clamp_min(tiny)
+    kl_min, _ = _weights_kl(f, tau_min)
+    inactive = kl_min <= epsilon  # bound inactive at eta = 0 -> eta* = 0
+    # upper bracket: KL ~ Var(f) / (2 tau^2) for large tau; grow until KL < eps
+    spread = f.var(-1, unbiased=False).clamp_min(tiny)
+    hi = torch.maximum(tau_min, torch.sqrt(spread / (2 * epsilon)) * 2).log()
+    for _ in range(60):
+        kl_hi, _ = _weights_kl(f, hi.exp())
+        grow = (kl_hi > epsilon) & ~inactive
+        if not bool(grow.any()):
+            break
+        hi = torch.where(grow, hi + math.log(4.0), hi)
+    lo = tau_min.log()
+    s = hi if eta_init is None else (B + eta_init).clamp_min(tiny).log().clamp(lo, hi)
+    for _ in range(max_iter):
+        kl, dkl = _weights_kl(f, s.exp())  # g(s) = eps - kl, g'(s) = dkl
+        g = epsilon - kl
+        lo = torch.where(g < 0, s, lo)
+        hi = torch.where(g >= 0, s, hi)
+        newton = s - g / dkl.clamp_min(tiny)
+        bad = ~torch.isfinite(newton) | (newton <= lo) | (newton >= hi)
+        s_new = torch.where(bad, 0.5 * (lo + hi), newton)
+        done = (g.abs() <= rtol * epsilon) | inactive | ((hi - lo) < 1e-12)
+        s = torch.where(done, s, s_new)
+        if bool(done.all()):
+            break
+    eta = (s.exp() - B).clamp_min(0.0)
+    return torch.where(inactive, torch.zeros_like(eta), eta)
+
+
+@dataclass
+class StepInfo:
+    """Diagnostics of one batched REPS step; every field is (W,)."""
+
+    eta: Tensor
+    ess: Tensor  # effective sample size of the active-marginal weights
+    kl_step: Tensor  # KL(p || q) of the accepted step
+    step_fraction: Tensor  # 1 unless the KL guard shortened the step
+    active: Tensor  # number of active coordinates
+
+
+def reps_step(
+    x: Tensor,
+    reward: Tensor,
+    active: Tensor,
+    q_mean: Tensor,
+    q_cov: Tensor,
+    d_mean: Tensor,
+    d_cov: Tensor,
+    B: float,  # noqa: N803
+    epsilon: float,
+    eta_init: Tensor | None = None,
+    select: Callable[[Tensor], Tensor] | None = None,
+) -> tuple[Tensor, Tensor, StepInfo]:
+    """One modified-REPS update of W window Gaussians at once.
+
+    Args:
+        x: (W, N, m) samples of each window from q (flattened time-major, m = S*D).
+        reward: (W, N) reward of each sample over its window.
+        active: (W, m) bool, coordinates the reward depends on (see module docstring).
+        q_mean, q_cov: (W, m), (W, m, m) current policy per window.
+        d_mean, d_cov: (W, m), (W, m, m) demonstration distribution per window.
+        B: weight of KL(p || d); epsilon: bound on KL(p || q) [nats].
+        eta_init: (W,) warm start for the dual.
+        select: optional hook, normalised weights (W, N) -> (W, N) bool samples to keep
+            (used for choosing one homotopy class, see `optim.homotopy`).
+    Returns:
+        new mean (W, m), new covariance (W, m, m), StepInfo.
+    """
+    chol_q = cholesky(q_cov, "policy covariance")
+    # d in q's whitened coordinates: N(delta, Sd); eigenbasis U makes both diagonal
+    a_mat = torch.linalg.solve_triangular(chol_q, d_cov, upper=False)
+    sd = torch.linalg.solve_triangular(chol_q, a_mat.mT, upper=False)
+    s, U = torch.linalg.eigh(symmetrize(sd))  # noqa: N806
+    s = s.clamp_min(torch.finfo(s.dtype).eps * s.amax(-1, keepdim=True))
+    LU = chol_q @ U  # noqa: N806  maps eigen-coordinates u to x - mu_q
+    delta = torch.linalg.solve_triangular(chol_q, (d_mean - q_mean)[..., None], upper=False)
+    beta = (U.mT @ delta)[..., 0]  # (W, m)
+    y = torch.linalg.solve_triangular(chol_q, (x - q_mean[:, None, :]).mT, upper=False)
+    u = (U.mT @ y).mT  # (W, N, m)
+    log_ratio = (-0.5 * s.log()[:, None, :] - 0.5 * (u - beta[:, None, :]).square() / s[:, None, :]
+                 + 0.5 * u.square()).sum(-1)  # log d(x) - log q(x), (W, N)
+
+    f = reward + B * log_ratio
+    eta = solve_dual(f, B, epsilon, eta_init)
+    tau = (B + eta).clamp_min(torch.finfo(x.dtype).tiny ** 0.5)
+    a = (B / tau)[:, None]  # (W, 1)
+
+    # g_a ∝ d^a q^(1-a), elementwise in the eigenbasis
+    prec = a / s + (1.0 - a)
+    m_u = a * beta / s / prec
+    g_mean = q_mean + (LU @ m_u[..., None])[..., 0]
+    g_cov = symmetrize((LU / prec[:, None, :]) @ LU.mT)
+
+    # active marginal from the samples (Rao-Blackwellised weights), the rest analytic
+    logw = (
+        reward / tau[:, None]
+        + masked_log_prob(x, g_mean, g_cov, active)
+        - masked_log_prob(x, q_mean, q_cov, active)
+    )
+    w = torch.softmax(logw, -1)
+    if select is not None:
+        keep = select(w)
+        w = torch.softmax(torch.where(keep, logw, torch.full_like(logw, -math.inf)), -1)
+    ess = 1.0 / w.square().sum(-1)
+    m_a, c_a = weighted_moments(x, w)
+    gain = g_cov @ masked_inverse(g_cov, active)  # (W, m, m), zero columns off A
+    m_hat = torch.where(active, m_a, g_mean)
+    new_mean = g_mean + (gain @ (m_hat - g_mean)[..., None])[..., 0]
+    jitter = 1e-10 * q_cov.diagonal(dim1=-2, dim2=-1).mean(-1)[:, None, None]
+    c_a = c_a + jitter * torch.eye(x.shape[-1], dtype=x.dtype, device=x.device)
+    new_cov = symmetrize(g_cov - gain @ g_cov + gain @ c_a @ gain.mT)
+
+    new_mean, new_cov, kl_step, frac = _kl_guard(q_mean, q_cov, chol_q, new_mean, new_cov, epsilon)
+    info = StepInfo(eta=eta, ess=ess, kl_step=kl_step, step_fraction=frac, active=active.sum(-1))
+    return new_mean, new_cov, info
+
+
+def _kl_guard(
+    q_mean: Tensor, q_cov: Tensor, chol_q: Tensor, p_mean: Tensor, p_cov: Tensor, epsilon: float
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Shorten steps whose KL(p || q) exceeds epsilon (moment interpolation towards q)."""
+    chol_p, info = torch.linalg.cholesky_ex(p_cov)
+    ok = info == 0
+    kl = torch.where(
+        ok, kl_divergence(p_mean, torch.where(ok[:, None, None], chol_p, chol_q), q_mean, chol_q),
+        torch.full_like(p_mean[:, 0], math.inf),
+    )
+    over = kl > epsilon * (1 + 1e-6)
+    frac = torch.ones_like(kl)
+    if not bool(over.any()):
+        return p_mean, p_cov, kl, frac
+    t = p_mean.new_tensor(_GUARD_STEPS)  # (E,)
+    diff = p_mean - q_mean  # (W, m)
+    means = q_mean[:, None] + t[None, :, None] * diff[:, None]
+    covs = ((1 - t)[None, :, None, None] * q_cov[:, None] + t[None, :, None, None] * p_cov[:, None]
+            + (t * (1 - t))[None, :, None, None] * diff[:, None, :, None] * diff[:, None, None, :])
+    chol_c, info_c = torch.linalg.cholesky_ex(covs)
+    good = info_c == 0
+    chol_c = torch.where(good[..., None, None], chol_c, chol_q[:, None])
+    kls = kl_divergence(means, chol_c, q_mean[:, None], chol_q[:, None])
+    fits = good & (kls <= epsilon * (1 + 1e-6))
+    fits[:, -1] = True  # t = 0 (no step) always fits
+    first = fits.float().argmax(-1)  # largest fitting t (steps are in decreasing order)
+    rows = torch.arange(len(first), device=first.device)
+    sel_mean = torch.where(over[:, None], means[rows, first], p_mean)
+    sel_cov = torch.where(over[:, None, None], symmetrize(covs[rows, first]), p_cov)
+    sel_kl = torch.where(over, kls[rows, first], kl)
+    frac = torch.where(over, t[first], frac)
+    return sel_mean, sel_cov, sel_kl, frac

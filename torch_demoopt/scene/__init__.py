@@ -1,0 +1,28 @@
+"""Obstacle geometry: analytic primitives, grid signed distance fields and scenes.
+
+Supplies d_dist and epsilon_dist of the obstacle reward (seed eq. 3.2).
+"""
+
+from torch_demoopt.scene.grid_sdf import GridSDF
+from torch_demoopt.scene.primitives import (
+    FAR_DISTANCE,
+    Box,
+    Circle,
+    Primitive,
+    Sphere,
+    primitive_from_dict,
+    union_sdf,
+)
+from torch_demoopt.scene.scene import Scene
+
+__all__ = [
+    "FAR_DISTANCE",
+    "Box",
+    "Circle",
+    "GridSDF",
+    "Primitive",
+    "Scene",
+    "Sphere",
+    "primitive_from_dict",
+    "union_sdf",
+]

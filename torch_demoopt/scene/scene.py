@@ -1,0 +1,195 @@
+"""A scene: the obstacles of one task, their safety radius and their distance fields.
+
+It supplies d_dist and epsilon_dist of the obstacle reward (seed eq. 3.2): the exact
+distance to the union of obstacles (`analytic_sdf`) and the precomputed distance field the
+seed reads it from (`grid_sdf`), sized around the demonstrations with `bounds_around`.
+
+Coordinates are world units ordered (x, y[, z]); points have shape (..., dim).
+
+An empty obstacle list is allowed: every distance is then `FAR_DISTANCE` (1e6, finite so
+nothing turns into NaN), and the obstacle reward is exactly zero.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import warnings
+from collections.abc import Mapping, Sequence
+
+import torch
+
+from torch_demoopt.errors import UserInputError
+from torch_demoopt.scene.grid_sdf import GridSDF, _per_axis, _resolution
+from torch_demoopt.scene.primitives import Box, Primitive, Sphere, primitive_from_dict, union_sdf
+
+__all__ = ["Scene"]
+
+
+class Scene:
+    """Obstacles in a 2-D or 3-D workspace.
+
+    Args:
+        obstacles: primitives (`Sphere`/`Circle`, `Box`), each of dimension `dim`.
+        dim: spatial dimension, 2 or 3.
+        safety_radius: epsilon_dist of eq. 3.2 [world units], > 0: the margin around the
+            obstacles the motion should not enter.
+
+    Grids built by `grid_sdf` are cached per (lower, upper, resolution, dtype, device); the
+    obstacles are frozen dataclasses held in a tuple, so a cached grid cannot go stale.
+    """
+
+    def __init__(self, obstacles: Sequence[Primitive], dim: int, safety_radius: float):
+        if isinstance(dim, bool) or not isinstance(dim, int) or dim not in (2, 3):
+            raise UserInputError(f"scene dim must be 2 or 3, got {dim!r}.")
+        if (
+            isinstance(safety_radius, bool)
+            or not isinstance(safety_radius, numbers.Real)
+            or not math.isfinite(safety_radius)
+            or safety_radius <= 0
+        ):
+            raise UserInputError(
+                f"scene safety_radius must be a positive finite number [world units], got "
+                f"{safety_radius!r}."
+            )
+        obstacles = tuple(obstacles)
+        for i, ob in enumerate(obstacles):
+            if not isinstance(ob, (Sphere, Box)):
+                raise UserInputError(
+                    f"obstacle {i} is a {type(ob).__name__}, not a Sphere/Circle or Box; build "
+                    "it with primitive_from_dict or use Scene.from_config."
+                )
+            if ob.dim != dim:
+                raise UserInputError(f"obstacle {i} is {ob.dim}-D but the scene is {dim}-D.")
+        self.obstacles: tuple[Primitive, ...] = obstacles
+        self.dim = dim
+        self.safety_radius = float(safety_radius)
+        self._grids: dict[tuple, GridSDF] = {}
+
+    @classmethod
+    def from_config(cls, obstacles: Sequence[Mapping], dim: int, safety_radius: float) -> Scene:
+        """Scene from config entries such as ``{kind: circle, center: [-20, 5], radius: 3}``.
+
+        See `primitive_from_dict` for the accepted entries; errors name the obstacle index.
+        """
+        if obstacles is None:
+            obstacles = []
+        if isinstance(obstacles, (str, bytes, Mapping)) or not isinstance(obstacles, Sequence):
+            raise UserInputError(
+                f"scene obstacles must be a list of obstacle entries, got {obstacles!r}."
+            )
+        if isinstance(dim, bool) or not isinstance(dim, int) or dim not in (2, 3):
+            raise UserInputError(f"scene dim must be 2 or 3, got {dim!r}.")
+        prims = [primitive_from_dict(d, dim, index=i) for i, d in enumerate(obstacles)]
+        return cls(prims, dim, safety_radius)
+
+    def __repr__(self) -> str:
+        return (
+            f"Scene(dim={self.dim}, safety_radius={self.safety_radius}, "
+            f"obstacles={list(self.obstacles)})"
+        )
+
+    @property
+    def is_empty(self) -> bool:
+        return len(self.obstacles) == 0
+
+    def analytic_sdf(self, points: torch.Tensor) -> torch.Tensor:
+        """Exact signed distance to the union of obstacles.
+
+        Args:
+            points: (..., dim) query points [world units].
+
+        Returns:
+            (...) signed distance [world units]; `FAR_DISTANCE` everywhere if empty.
+        """
+        self._check_points(points)
+        return union_sdf(self.obstacles, points)
+
+    def bounds_around(
+        self, points: torch.Tensor, margin: float
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Axis-aligned box covering `points` and every obstacle, grown by `margin`.
+
+        Used to size the distance grid around the demonstrations automatically.
+
+        Args:
+            points: (..., dim) points to cover [world units], e.g. demos (K, T, dim).
+            margin: added on every side [world units], >= 0.
+
+        Returns:
+            lower, upper: (dim,) [world units], (x, y[, z]), in points' dtype and device.
+        """
+        self._check_points(points)
+        if (
+            isinstance(margin, bool)
+            or not isinstance(margin, numbers.Real)
+            or not math.isfinite(margin)
+            or margin < 0
+        ):
+            raise UserInputError(f"bounds margin must be a finite number >= 0, got {margin!r}.")
+        p = points.detach().reshape(-1, self.dim)
+        if not bool(torch.isfinite(p).all()):
+            raise UserInputError(
+                "points passed to bounds_around contain NaN or inf; clean the demonstrations."
+            )
+        lows = [p.amin(dim=0)] if p.shape[0] else []
+        highs = [p.amax(dim=0)] if p.shape[0] else []
+        for ob in self.obstacles:
+            lo, hi = ob.bounds()
+            lows.append(torch.tensor(lo, dtype=p.dtype, device=p.device))
+            highs.append(torch.tensor(hi, dtype=p.dtype, device=p.device))
+        if not lows:
+            raise UserInputError("bounds_around needs at least one point or one obstacle to cover.")
+        lower = torch.stack(lows).amin(dim=0) - margin
+        upper = torch.stack(highs).amax(dim=0) + margin
+        return lower, upper
+
+    def grid_sdf(
+        self,
+        lower,
+        upper,
+        resolution: int | Sequence[int],
+        dtype: torch.dtype = torch.float64,
+        device=None,
+    ) -> GridSDF:
+        """Distance grid over [lower, upper] (cached).
+
+        Args:
+            lower: (dim,) lower corner [world units], (x, y[, z]).
+            upper: (dim,) upper corner [world units], (x, y[, z]).
+            resolution: grid points per axis, an int or (dim,) ints ordered (x, y[, z]).
+            dtype: storage dtype of the grid values.
+            device: device of the grid values.
+
+        Returns:
+            GridSDF of the obstacle union; all values `FAR_DISTANCE` for an empty scene.
+            Warns if an obstacle pokes out of the box, since distances outside the grid are
+            extrapolated assuming the obstacles lie inside it.
+        """
+        lo = _per_axis(lower, self.dim, "grid lower bound")
+        hi = _per_axis(upper, self.dim, "grid upper bound")
+        res = _resolution(resolution, self.dim)
+        key = (lo, hi, res, dtype, torch.device(device) if device is not None else None)
+        grid = self._grids.get(key)
+        if grid is None:
+            for i, ob in enumerate(self.obstacles):
+                olo, ohi = ob.bounds()
+                if any(a < l for a, l in zip(olo, lo, strict=True)) or any(
+                    b > h for b, h in zip(ohi, hi, strict=True)
+                ):
+                    warnings.warn(
+                        f"obstacle {i} ({ob}) extends beyond the grid bounds lower={list(lo)}, "
+                        f"upper={list(hi)}; distances near it outside the grid are only "
+                        "approximate. Enlarge the grid (e.g. a bigger margin in bounds_around).",
+                        stacklevel=2,
+                    )
+            grid = GridSDF.from_primitives(self.obstacles, lo, hi, res, dtype=dtype, device=device)
+            self._grids[key] = grid
+        return grid
+
+    def _check_points(self, points: torch.Tensor) -> None:
+        if points.shape[-1] != self.dim:
+            raise ValueError(
+                f"points have {points.shape[-1]} coordinates in their last axis but the scene "
+                f"is {self.dim}-D."
+            )
