@@ -22,7 +22,9 @@ Input everywhere: window means (W, S*D) and covariances (W, S*D, S*D) laid out b
   it keeps each window's full correlation, and when the windows are consistent marginals of
   one Gaussian its window marginals are exactly theirs. In information form it is the
   junction-tree sum Lambda = sum_w pad(Sigma_w^-1) - pad(Sigma_w,seen^-1), one batched
-  computation over all windows.
+  computation over all windows. It is the final merge by default. Inside the coupled loop
+  the averaging merge is used instead (see `optim.optimize`): chaining windows that still
+  disagree slightly amplifies the disagreement through the regressions, averaging damps it.
 """
 
 from __future__ import annotations

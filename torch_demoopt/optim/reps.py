@@ -159,7 +159,9 @@ def reps_step(
     B: float,  # noqa: N803
     epsilon: float,
     eta_init: Tensor | None = None,
-    select: Callable[[Tensor], Tensor] | None = None,
+    couple: Callable[[Tensor], Tensor] | None = None,
+    shared_step: bool = False,
+    kl_guard: bool = True,
 ) -> tuple[Tensor, Tensor, StepInfo]:
     """One modified-REPS update of W window Gaussians at once.
 
@@ -171,8 +173,11 @@ def reps_step(
         d_mean, d_cov: (W, m), (W, m, m) demonstration distribution per window.
         B: weight of KL(p || d); epsilon: bound on KL(p || q) [nats].
         eta_init: (W,) warm start for the dual.
-        select: optional hook, normalised weights (W, N) -> (W, N) bool samples to keep
-            (used for choosing one homotopy class, see `optim.homotopy`).
+        couple: optional hook mapping the normalised weights (W, N) to the weights the
+            fits use (W, N), see `optim.coupling`.
+        shared_step: shorten all windows by the same fraction when the KL guard acts
+            (coupled windows must stay consistent with each other).
+        kl_guard: enforce KL(p || q) <= epsilon on the fitted Gaussian (see module docstring).
     Returns:
         new mean (W, m), new covariance (W, m, m), StepInfo.
     """
@@ -208,9 +213,8 @@ def reps_step(
         - masked_log_prob(x, q_mean, q_cov, active)
     )
     w = torch.softmax(logw, -1)
-    if select is not None:
-        keep = select(w)
-        w = torch.softmax(torch.where(keep, logw, torch.full_like(logw, -math.inf)), -1)
+    if couple is not None:
+        w = couple(w)
     ess = 1.0 / w.square().sum(-1)
     m_a, c_a = weighted_moments(x, w)
     gain = g_cov @ masked_inverse(g_cov, active)  # (W, m, m), zero columns off A
@@ -220,13 +224,21 @@ def reps_step(
     c_a = c_a + jitter * torch.eye(x.shape[-1], dtype=x.dtype, device=x.device)
     new_cov = symmetrize(g_cov - gain @ g_cov + gain @ c_a @ gain.mT)
 
-    new_mean, new_cov, kl_step, frac = _kl_guard(q_mean, q_cov, chol_q, new_mean, new_cov, epsilon)
+    new_mean, new_cov, kl_step, frac = _kl_guard(
+        q_mean, q_cov, chol_q, new_mean, new_cov, epsilon if kl_guard else math.inf, shared_step
+    )
     info = StepInfo(eta=eta, ess=ess, kl_step=kl_step, step_fraction=frac, active=active.sum(-1))
     return new_mean, new_cov, info
 
 
 def _kl_guard(
-    q_mean: Tensor, q_cov: Tensor, chol_q: Tensor, p_mean: Tensor, p_cov: Tensor, epsilon: float
+    q_mean: Tensor,
+    q_cov: Tensor,
+    chol_q: Tensor,
+    p_mean: Tensor,
+    p_cov: Tensor,
+    epsilon: float,
+    shared: bool = False,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Shorten steps whose KL(p || q) exceeds epsilon (moment interpolation towards q)."""
     chol_p, info = torch.linalg.cholesky_ex(p_cov)
@@ -251,6 +263,9 @@ def _kl_guard(
     fits = good & (kls <= epsilon * (1 + 1e-6))
     fits[:, -1] = True  # t = 0 (no step) always fits
     first = fits.float().argmax(-1)  # largest fitting t (steps are in decreasing order)
+    if shared:
+        first = first.amax().expand_as(first)
+        over = torch.ones_like(over)
     rows = torch.arange(len(first), device=first.device)
     sel_mean = torch.where(over[:, None], means[rows, first], p_mean)
     sel_cov = torch.where(over[:, None, None], symmetrize(covs[rows, first]), p_cov)

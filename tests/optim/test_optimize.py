@@ -1,0 +1,121 @@
+"""The optimisation loop on small problems with analytic rewards."""
+
+import pytest
+import torch
+
+from torch_demoopt.demos import smooth_1d
+from torch_demoopt.distributions.fit import fit_trajectory_gaussian
+from torch_demoopt.errors import UserInputError
+from torch_demoopt.optim.optimize import MergeConfig, OptimizerConfig, WindowConfig, optimize
+
+DT = torch.float64
+
+
+@pytest.fixture(scope="module")
+def demos_2d():
+    g = torch.Generator().manual_seed(0)
+    t = torch.linspace(0, 1, 21, dtype=DT)
+    base = torch.stack([10 * t, 5 * torch.sin(torch.pi * t)], -1)  # (T, 2)
+    k = torch.randn(6, 1, 2, generator=g, dtype=DT)
+    bump = torch.sin(torch.pi * t)[None, :, None]
+    return base + 1.5 * k * bump + 0.05 * torch.randn(6, 21, 2, generator=g, dtype=DT)
+
+
+def zero_reward(x):
+    return x.new_zeros(x.shape[:-1])
+
+
+def circle_reward(center, radius, eps=0.5, weight=100.0):
+    c = torch.tensor(center, dtype=DT)
+
+    def reward(x):
+        dist = (x - c).norm(dim=-1) - radius
+        return -weight * torch.clamp(eps - dist, min=0) / eps
+
+    return reward
+
+
+def test_no_obstacle_recovers_the_demo_distribution(demos_2d):
+    """Seed Figs. 3.7-3.8: from the uncorrelated start back to d, correlations included."""
+    d = fit_trajectory_gaussian(demos_2d)
+    res = optimize(d, zero_reward, OptimizerConfig(iterations=60, samples=60),
+                   WindowConfig(size="21"), generator=torch.Generator().manual_seed(0))
+    kl_before = float(res.initial.kl(d))
+    kl_after = float(res.final.kl(d))
+    assert kl_after < 1e-3 * kl_before
+    corr = res.final.covariance[0:2, 2:4].diagonal() / res.final.variance[0:2].prod(0).sqrt()
+    corr_d = d.covariance[0:2, 2:4].diagonal() / d.variance[0:2].prod(0).sqrt()
+    torch.testing.assert_close(corr, corr_d, atol=1e-3, rtol=0)
+    assert float(res.initial.covariance[0, 2]) == 0.0  # the start really was uncorrelated
+
+
+def test_no_obstacle_with_windows_gets_much_closer_to_the_demos(demos_2d):
+    d = fit_trajectory_gaussian(demos_2d)
+    res = optimize(d, zero_reward, OptimizerConfig(iterations=60, samples=60),
+                   WindowConfig(size="5"), generator=torch.Generator().manual_seed(0))
+    assert float(res.final.kl(d)) < 0.2 * float(res.initial.kl(d))
+    # the per-iteration consensus (average + PD repair) biases variances somewhat
+    ratio = res.final.variance / d.variance
+    assert torch.all(ratio > 0.5) and torch.all(ratio < 1.5)
+
+
+@pytest.mark.parametrize("coupled", [True, False])
+def test_runs_and_reports(demos_2d, coupled):
+    d = fit_trajectory_gaussian(demos_2d)
+    res = optimize(d, circle_reward([5.0, 5.0], 1.0), OptimizerConfig(iterations=5, samples=40),
+                   WindowConfig(size="5", coupled=coupled), MergeConfig("chain"),
+                   generator=torch.Generator().manual_seed(0))
+    assert res.final.mean.shape == (21, 2) and res.final.covariance.shape == (42, 42)
+    assert res.windows.mean.shape == (17, 5, 2)
+    assert res.status in ("converged", "max_iterations")
+    assert res.iterations == 5
+    for v in res.history.values():
+        assert torch.isfinite(v).all()
+
+
+def test_coupled_windows_avoid_an_obstacle_on_the_demo_mean(demos_2d):
+    d = fit_trajectory_gaussian(demos_2d)
+    center = d.mean[10].tolist()
+    reward = circle_reward(center, 1.0)
+    res = optimize(d, reward, OptimizerConfig(iterations=80, samples=150), WindowConfig(size="7"),
+                   generator=torch.Generator().manual_seed(0))
+    x = res.final.sample(1000, torch.Generator().manual_seed(1))
+    free = ((x - torch.tensor(center, dtype=DT)).norm(dim=-1) > 1.0).all(-1).double().mean()
+    x0 = d.sample(1000, torch.Generator().manual_seed(1))
+    free0 = ((x0 - torch.tensor(center, dtype=DT)).norm(dim=-1) > 1.0).all(-1).double().mean()
+    assert float(free0) < 0.9  # the obstacle really is in the way of the demos
+    assert float(free) >= 0.98
+
+
+def test_same_seed_same_result(demos_2d):
+    d = fit_trajectory_gaussian(demos_2d)
+    kw = dict(config=OptimizerConfig(iterations=4, samples=40), window=WindowConfig(size="5"))
+    a = optimize(d, circle_reward([5.0, 5.0], 1.0), generator=torch.Generator().manual_seed(7), **kw)
+    b = optimize(d, circle_reward([5.0, 5.0], 1.0), generator=torch.Generator().manual_seed(7), **kw)
+    assert torch.equal(a.final.covariance, b.final.covariance)
+
+
+@pytest.mark.parametrize(
+    "config,window,merge",
+    [
+        (OptimizerConfig(B=-1.0), WindowConfig(), MergeConfig()),
+        (OptimizerConfig(epsilon=0.0), WindowConfig(), MergeConfig()),
+        (OptimizerConfig(samples=10), WindowConfig(size="5"), MergeConfig()),
+        (OptimizerConfig(), WindowConfig(size="100"), MergeConfig()),
+        (OptimizerConfig(), WindowConfig(size="1"), MergeConfig()),
+        (OptimizerConfig(), WindowConfig(size="5"), MergeConfig(kind="bogus")),
+        (OptimizerConfig(iterations=0), WindowConfig(size="5"), MergeConfig()),
+    ],
+)
+def test_bad_parameters_raise(demos_2d, config, window, merge):
+    d = fit_trajectory_gaussian(demos_2d)
+    with pytest.raises(UserInputError):
+        optimize(d, zero_reward, config, window, merge)
+
+
+def test_one_dimensional_demos_work():
+    demos = smooth_1d(5, 15, torch.Generator().manual_seed(0))
+    d = fit_trajectory_gaussian(demos.positions)
+    res = optimize(d, zero_reward, OptimizerConfig(iterations=5, samples=20), WindowConfig(size="3/15"),
+                   generator=torch.Generator().manual_seed(0))
+    assert res.final.mean.shape == (15, 1)

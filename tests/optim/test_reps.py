@@ -1,0 +1,122 @@
+"""Modified REPS: dual (3.17), weights (3.23), the KL bound, the Rao-Blackwellised update."""
+
+import math
+
+import pytest
+import torch
+from torch.testing import assert_close
+
+from torch_demoopt.distributions.gaussian import TrajectoryGaussian, kl_divergence
+from torch_demoopt.optim.reps import reps_dual, reps_step, reps_weights, solve_dual
+
+DT = torch.float64
+
+
+def _f(W=3, N=64, seed=0, scale=5.0):
+    g = torch.Generator().manual_seed(seed)
+    return scale * torch.randn(W, N, generator=g, dtype=DT)
+
+
+@pytest.mark.parametrize("B", [0.0, 0.5, 2.0])
+@pytest.mark.parametrize("epsilon", [0.1, 1.0])
+def test_dual_minimiser_matches_brute_force(B, epsilon):
+    f = _f()
+    eta = solve_dual(f, B, epsilon)
+    grid = torch.logspace(-6, 4, 20001, dtype=DT)  # eta candidates
+    values = reps_dual(grid.expand(3, -1), f, B, epsilon)  # (W, E)
+    best = grid[values.argmin(-1)]
+    d_star = reps_dual(eta, f, B, epsilon)
+    d_grid = values.amin(-1)
+    # the minimiser found is at least as good as the best grid point (up to grid resolution)
+    assert torch.all(d_star <= d_grid + 1e-6 * d_grid.abs().clamp_min(1.0))
+    assert_close(eta, best, rtol=2e-3, atol=2e-5)
+
+
+def test_dual_bound_inactive_gives_eta_zero():
+    f = 1e-3 * _f()  # nearly equal weights: KL(w || uniform) tiny at eta = 0
+    eta = solve_dual(f, B=1.0, epsilon=1.0)
+    assert torch.all(eta == 0)
+
+
+def test_weights_match_eq_323_and_respect_bound():
+    f = _f()
+    B, epsilon = 1.0, 0.5
+    eta = solve_dual(f, B, epsilon)
+    w = reps_weights(f, B + eta)
+    ref = torch.exp(f / (B + eta)[:, None])
+    assert_close(w, ref / ref.sum(-1, keepdim=True))
+    kl = (w * torch.log(w * f.shape[-1])).sum(-1)
+    assert torch.all(kl <= epsilon * (1 + 1e-5))
+    assert_close(kl, torch.full_like(kl, epsilon), rtol=1e-4, atol=1e-6)  # active bound
+
+
+def _window_problem(m=4, W=2, N=400, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    a = torch.randn(W, m, m, generator=g, dtype=DT)
+    d_cov = a @ a.mT / m + 0.3 * torch.eye(m, dtype=DT)
+    d_mean = torch.randn(W, m, generator=g, dtype=DT)
+    q_cov = 2.0 * torch.eye(m, dtype=DT).expand(W, m, m).clone()
+    q_mean = torch.zeros(W, m, dtype=DT)
+    q = TrajectoryGaussian.from_flat(q_mean, q_cov, 1)
+    x = q.sample(N, g).reshape(W, N, m)
+    return x, q_mean, q_cov, d_mean, d_cov
+
+
+@pytest.mark.parametrize("epsilon", [0.05, 0.5, 2.0])
+def test_step_respects_kl_bound(epsilon):
+    x, qm, qc, dm, dc = _window_problem()
+    reward = -((x - 1.0).square().sum(-1))  # pulls towards (1, ..., 1)
+    active = torch.ones(x.shape[0], x.shape[-1], dtype=torch.bool)
+    mean, cov, info = reps_step(x, reward, active, qm, qc, dm, dc, B=1.0, epsilon=epsilon)
+    kl = kl_divergence(mean, torch.linalg.cholesky(cov), qm, torch.linalg.cholesky(qc))
+    assert torch.all(kl <= epsilon * (1 + 1e-5))
+    assert_close(kl, info.kl_step)
+    assert torch.all(torch.linalg.eigvalsh(cov) > 0)
+
+
+def test_no_active_coordinates_gives_the_analytic_geometric_interpolation():
+    x, qm, qc, dm, dc = _window_problem()
+    reward = torch.zeros(x.shape[:2], dtype=DT)
+    active = torch.zeros(x.shape[0], x.shape[-1], dtype=torch.bool)
+    mean, cov, info = reps_step(x, reward, active, qm, qc, dm, dc, B=1.0, epsilon=1e6)
+    # huge bound: eta* = 0, a = 1, the step lands exactly on d
+    assert torch.all(info.eta == 0)
+    assert_close(mean, dm, rtol=1e-8, atol=1e-8)
+    assert_close(cov, dc, rtol=1e-8, atol=1e-8)
+    # with a binding bound the result is g_a: precision and precision-mean interpolate
+    mean2, cov2, info2 = reps_step(
+        x, reward, active, qm, qc, dm, dc, B=1.0, epsilon=0.2, kl_guard=False
+    )
+    assert torch.all(info2.eta > 0)
+    a = (1.0 / (1.0 + info2.eta))[:, None, None]
+    prec_d, prec_q = torch.linalg.inv(dc), torch.linalg.inv(qc)
+    prec = a * prec_d + (1 - a) * prec_q
+    assert_close(torch.linalg.inv(cov2), prec, rtol=1e-6, atol=1e-6)
+    h = (a * prec_d @ dm[..., None] + (1 - a) * prec_q @ qm[..., None])[..., 0]
+    assert_close(mean2, torch.linalg.solve(prec, h), rtol=1e-6, atol=1e-6)
+
+
+def test_all_active_reduces_to_weighted_ml():
+    x, qm, qc, dm, dc = _window_problem(N=300)
+    reward = -x[..., 0].square()
+    active = torch.ones(x.shape[0], x.shape[-1], dtype=torch.bool)
+    mean, cov, info = reps_step(
+        x, reward, active, qm, qc, dm, dc, B=0.0, epsilon=0.3, kl_guard=False
+    )
+    # B = 0: plain REPS, weights exp(R / eta); the fit is the weighted ML fit (3.21-3.22)
+    w = torch.softmax(reward / info.eta[:, None], -1)
+    ref_mean = (w[..., None] * x).sum(1)
+    diff = x - ref_mean[:, None]
+    ref_cov = (diff * w[..., None]).mT @ diff / (1 - w.square().sum(-1))[:, None, None]
+    assert_close(mean, ref_mean, rtol=1e-6, atol=1e-6)
+    assert_close(cov, ref_cov, rtol=1e-6, atol=1e-6)
+    assert torch.all(info.ess > 1)
+
+
+def test_float32_step_is_finite():
+    x, qm, qc, dm, dc = (t.float() for t in _window_problem())
+    reward = -x.square().sum(-1)
+    active = torch.ones(x.shape[0], x.shape[-1], dtype=torch.bool)
+    mean, cov, info = reps_step(x, reward, active, qm, qc, dm, dc, B=1.0, epsilon=0.5)
+    assert mean.dtype == torch.float32 and torch.isfinite(mean).all() and torch.isfinite(cov).all()
+    assert math.isfinite(float(info.eta.max()))
