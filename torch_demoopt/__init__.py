@@ -12,6 +12,7 @@ Where things live:
 from torch_demoopt.distributions.fit import Regularization, fit_trajectory_gaussian
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
+from torch_demoopt.io import load_result
 from torch_demoopt.optim.optimize import (
     MergeConfig,
     OptimizationResult,
@@ -29,5 +30,6 @@ __all__ = [
     "UserInputError",
     "WindowConfig",
     "fit_trajectory_gaussian",
+    "load_result",
     "optimize",
 ]

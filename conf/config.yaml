@@ -1,0 +1,30 @@
+# Primary config of experiments/optimize.py. The schema (names, types) is
+# torch_demoopt/config/schema.py; `base_config` checks this file and every override
+# against it, so a misspelt key fails before anything runs.
+defaults:
+  - base_config
+  - task: letter
+  - scene: letter_default
+  - optimizer: default
+  - window: default
+  - merge: default
+  - logger: default
+  - _self_
+
+seed: 0
+dtype: float64   # float64 | float32
+device: cpu      # cpu | cuda | auto
+
+hydra:
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    # one folder (= one TensorBoard run) per job, named by what the job overrides
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        # switches that do not change the result stay out of the job folder names
+        exclude_keys: [logger.progress, logger.figures, logger.tensorboard, hydra.verbose]

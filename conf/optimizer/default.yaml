@@ -1,0 +1,12 @@
+# Modified REPS (seed eqs. 3.3-3.23); see torch_demoopt/optim/optimize.py.
+defaults:
+  - base_optimizer
+  - _self_
+
+B: 1.0           # weight of KL(p || d)
+epsilon: 2.0     # KL bound per window and iteration [nats]
+samples: 200     # rollouts per iteration
+iterations: 100  # iteration cap
+zeta: 0.1        # start: diag(Sigma_D) + zeta (relative to the data variance)
+tol: 0.001
+patience: 10

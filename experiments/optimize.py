@@ -1,0 +1,179 @@
+"""Optimise a demonstration distribution around obstacles (the Hydra entry point).
+
+    python experiments/optimize.py                                   # default letter job
+    python experiments/optimize.py task.shape=Worm \
+        'scene.obstacles=[{kind: circle, center: [-20, 5], radius: 3}]' optimizer.B=1.0
+    python experiments/optimize.py -m window.size=3,11,21,41 optimizer.B=0.1,1,10
+    tensorboard --logdir outputs/
+
+Pipeline: task (demos -> d, scene, reward; torch_demoopt/tasks) -> modified REPS over
+sliding windows (torch_demoopt.optimize) -> metrics -> outputs. Written into the run's
+Hydra directory (outputs/<date>/<time>/, or outputs/multirun/.../<num>_<overrides>/):
+
+    result.pt       distributions, history, config, metrics (torch_demoopt.io.load_result)
+    metrics.json    the keys of torch_demoopt/metrics.py
+    *.png           demos, dofs, samples, curves          (logger.figures)
+    events.out.*    TensorBoard scalars/figures/hparams   (logger.tensorboard)
+
+Every file is written atomically, and result.pt / metrics.json only after everything else
+succeeded, so a run directory with a metrics.json is a complete run.
+
+Errors a user can fix (bad value, missing file, impossible setting) print one line
+``error: ...`` on stderr and exit with code 2, without a traceback; set
+TORCH_DEMOOPT_DEBUG=1 (or pass hydra.verbose=true) to get the traceback. Typos in config
+keys are caught by Hydra itself (structured configs) before the job starts.
+
+Torch runs single-threaded unless TORCH_DEMOOPT_THREADS says otherwise: on a small shared
+machine two threads are often much slower than one.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from torch_demoopt.config import register_configs
+from torch_demoopt.errors import UserInputError
+
+register_configs()
+log = logging.getLogger(__name__)
+
+# what counts as the user's mistake: printed as one line, exit code 2
+USER_ERRORS = (UserInputError, OSError, OmegaConfBaseException)
+
+
+def _threads() -> int:
+    raw = os.environ.get("TORCH_DEMOOPT_THREADS", "1")
+    try:
+        n = int(raw)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise UserInputError(f"TORCH_DEMOOPT_THREADS={raw!r} must be a positive integer.")
+    return n
+
+
+def run(cfg: DictConfig, run_dir: Path) -> dict:
+    """Run one job; returns the metrics. Writes the outputs listed in the module docstring."""
+    import torch
+
+    from torch_demoopt.io import save_result, write_json
+    from torch_demoopt.metrics import compute_metrics, obstacle_cost
+    from torch_demoopt.optim.optimize import optimize
+    from torch_demoopt.tasks import TASKS
+    from torch_demoopt.tracking import TensorBoardLogger
+
+    torch.set_num_threads(_threads())
+    conf = OmegaConf.to_object(cfg)  # schema dataclasses: what the library takes
+    config_dict = OmegaConf.to_container(cfg, resolve=True)
+    if conf.task.name not in TASKS:
+        raise UserInputError(
+            f"task.name={conf.task.name!r} is unknown; choose one of {list(TASKS)}."
+        )
+    problem = TASKS[conf.task.name](conf)
+    sdf, eps = problem.sdf, conf.scene.safety_radius
+    device = problem.demo_dist.mean.device
+    T = problem.demo_dist.T  # noqa: N806
+
+    tb = TensorBoardLogger(run_dir, conf.logger.tensorboard)
+    costs: list[float] = []
+
+    def callback(iteration: int, stats: dict, samples) -> None:
+        cost = obstacle_cost(samples, sdf, eps, T)
+        costs.append(cost)
+        tb.log_scalars(iteration, {**stats, "cost/obstacle": cost})
+
+    try:
+        result = optimize(
+            problem.demo_dist,
+            problem.reward_fn,
+            conf.optimizer,
+            conf.window,
+            conf.merge,
+            generator=torch.Generator(device=device).manual_seed(conf.seed),
+            callback=callback,
+            progress=conf.logger.progress,
+        )
+        result.history["cost/obstacle"] = torch.tensor(costs, dtype=torch.float64)
+        metrics = compute_metrics(
+            result.final,
+            result.demos,
+            sdf,
+            eps,
+            window_size=result.windows.T,  # resolved window length S
+            result=result,
+            generator=torch.Generator(device=device).manual_seed(conf.seed + 1),
+        )
+        for w in metrics["warnings"]:
+            log.warning(w)
+
+        if conf.logger.figures:
+            from torch_demoopt.viz import make_figures, save_figures
+
+            g = torch.Generator(device=device).manual_seed(conf.seed + 2)
+            figs = make_figures(
+                problem.demos, result, problem.scene, result.final.sample(100, g), sdf
+            )
+            for name, fig in figs.items():
+                tb.log_figure(f"figures/{name}", fig)
+            save_figures(run_dir, figs)
+        tb.log_hparams(config_dict, metrics)
+        tb.flush()
+
+        extra = {
+            "demonstrations": {
+                "positions": problem.demos.positions,
+                "names": problem.demos.names,
+                "dof_names": problem.demos.dof_names,
+                "units": problem.demos.units,
+                "source": problem.demos.source,
+            },
+        }
+        # last, and only now: a run dir with these two files is a complete run
+        save_result(run_dir / "result.pt", result, config_dict, metrics, extra)
+        write_json(run_dir / "metrics.json", metrics)
+    finally:
+        tb.close()
+    return metrics
+
+
+def _debug() -> bool:
+    if os.environ.get("TORCH_DEMOOPT_DEBUG", "") not in ("", "0"):
+        return True
+    try:
+        return bool(HydraConfig.get().verbose)
+    except ValueError:  # HydraConfig not set (called outside @hydra.main)
+        return False
+
+
+@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        metrics = run(cfg, run_dir)
+    except USER_ERRORS as e:
+        if _debug():
+            raise
+        msg = " ".join(str(e).split()) or type(e).__name__
+        print(f"error: {msg}", file=sys.stderr, flush=True)
+        sys.exit(2)
+    keys = (
+        "collision_free_rate",
+        "safety_free_rate",
+        "kl_to_demos",
+        "variance_ratio_far",
+        "status",
+        "optimize_seconds",
+    )
+    log.info("%s -> %s", ", ".join(f"{k}={metrics[k]}" for k in keys), run_dir)
+
+
+if __name__ == "__main__":
+    main()

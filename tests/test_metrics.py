@@ -1,0 +1,185 @@
+"""Metric definitions of metrics.json against hand-made Gaussians and an analytic SDF."""
+
+import json
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from torch.distributions import MultivariateNormal, kl_divergence
+from torch.testing import assert_close
+
+from torch_demoopt.distributions.gaussian import TrajectoryGaussian
+from torch_demoopt.metrics import (
+    METRIC_KEYS,
+    compute_metrics,
+    far_steps,
+    mean_squared_jerk,
+    obstacle_cost,
+)
+
+T, D = 12, 2
+WALL = -3.0  # obstacle: the half plane y < WALL
+
+
+def wall_sdf(p):
+    """Signed distance to the half plane y < WALL (exact)."""
+    return p[..., 1] - WALL
+
+
+def diag_gaussian(mean, var):
+    return TrajectoryGaussian(mean, torch.diag(var.reshape(-1)))
+
+
+def make_problem():
+    t = torch.arange(T, dtype=torch.float64)
+    demo_mean = torch.stack([t, torch.zeros(T, dtype=torch.float64)], -1)  # (T, 2)
+    demo_mean[2, 1] = -2.5  # sdf 0.5 <= eps = 1: the only "near" step
+    demo_var = torch.full((T, D), 1.0, dtype=torch.float64)
+    demo_var[:, 1] = 0.5
+    final_mean = demo_mean.clone()
+    final_mean[2, 1] = 0.0  # moved 2.5 away from the wall at t = 2
+    final_mean[5, 0] += 1.0  # and 1 along x at t = 5: max deviation is 2.5
+    final_var = demo_var * 4.0  # near the obstacle: ratio 4
+    final_var[7:, 0] = demo_var[7:, 0] * 0.25  # far steps (t >= 7 for S = 2): 0.25, 0.5
+    final_var[7:, 1] = demo_var[7:, 1] * 0.5
+    demos = diag_gaussian(demo_mean, demo_var)
+    final = diag_gaussian(final_mean, final_var)
+    initial = diag_gaussian(demo_mean, demo_var * 2.0)
+    result = SimpleNamespace(
+        initial=initial,
+        seconds=1.25,
+        iterations=7,
+        status="converged",
+        merge=SimpleNamespace(repaired=True),
+    )
+    return demos, final, initial, result
+
+
+def test_far_steps_matches_a_loop():
+    near = torch.zeros(20, dtype=torch.bool)
+    near[[4, 5, 15]] = True
+    got = far_steps(near, 2)
+    want = [all(abs(t - s) > 4 for s in (4, 5, 15)) for t in range(20)]
+    assert got.tolist() == want
+    assert far_steps(torch.zeros(5, dtype=torch.bool), 3).all()  # nothing near: all far
+
+
+def test_mean_squared_jerk_matches_numpy():
+    x = torch.randn(5, 9, 3, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    want = np.mean(np.diff(x.numpy(), n=3, axis=1) ** 2)
+    assert_close(float(mean_squared_jerk(x)), float(want), rtol=1e-12, atol=0)
+
+
+def test_obstacle_cost_closed_form():
+    x = torch.zeros(3, 4, 2, dtype=torch.float64)
+    x[..., 1] = WALL + torch.tensor([0.5, 2.0, -1.0, 0.0], dtype=torch.float64)  # sdf per step
+    x[1, :, 1] = 10.0  # far away: no cost
+    eps = 1.0
+    per_traj = [(eps - 0.5) + 0.0 + (eps + 1.0) + eps, 0.0, (eps - 0.5) + (eps + 1.0) + eps]
+    assert_close(obstacle_cost(x, wall_sdf, eps), sum(per_traj) / 3, rtol=1e-12, atol=0)
+    # window samples (W=2, N=3, S=4): sum of window means rescaled by T / (W S)
+    xw = torch.stack([x, x])
+    assert_close(
+        obstacle_cost(xw, wall_sdf, eps, T=6), 2 * sum(per_traj) / 3 * 6 / 8, rtol=1e-12, atol=0
+    )
+    with pytest.raises(ValueError, match="needs T"):
+        obstacle_cost(xw, wall_sdf, eps)
+
+
+def test_compute_metrics_definitions():
+    demos, final, initial, result = make_problem()
+    m = compute_metrics(
+        final, demos, wall_sdf, 1.0, 2, result, torch.Generator().manual_seed(3), n_samples=1000
+    )
+    assert tuple(m) == METRIC_KEYS
+
+    # independent recomputation from the same random stream: q first, then d
+    g = torch.Generator().manual_seed(3)
+    x, y = final.sample(1000, g), demos.sample(1000, g)
+    assert m["collision_free_rate"] == float((x[..., 1] > WALL).all(-1).double().mean())
+    assert m["safety_free_rate"] == float((x[..., 1] > WALL + 1.0).all(-1).double().mean())
+    jx = np.mean(np.diff(x.numpy(), n=3, axis=1) ** 2)
+    jy = np.mean(np.diff(y.numpy(), n=3, axis=1) ** 2)
+    assert_close(m["jerk_ratio"], float(jx / jy), rtol=1e-10, atol=0)
+
+    # closed forms: independent steps, P(all y_t > WALL) = prod_t Phi((mu_t - WALL) / s_t)
+    s = final.variance[:, 1].sqrt()
+    phi = 0.5 * (1 + torch.erf((final.mean[:, 1] - WALL) / s / math.sqrt(2)))
+    assert_close(m["collision_free_rate"], float(phi.prod()), rtol=0, atol=0.05)
+    # E||d3 x||^2 for diagonal covariances: ||d3 mu||^2 + sum of squared filter taps x var
+    taps = torch.tensor([1.0, 3.0, 3.0, 1.0], dtype=torch.float64).square()
+
+    def expected_jerk(g):
+        dm = np.diff(g.mean.numpy(), n=3, axis=0)
+        v = g.variance
+        var = sum(taps[k] * v[k : T - 3 + k] for k in range(4))  # (T-3, D)
+        return float(np.mean(dm**2) + var.mean())
+
+    assert_close(m["jerk_ratio"], expected_jerk(final) / expected_jerk(demos), rtol=0.1, atol=0)
+
+    kl = kl_divergence(
+        MultivariateNormal(final.flat_mean, final.covariance),
+        MultivariateNormal(demos.flat_mean, demos.covariance),
+    )
+    assert_close(m["kl_to_demos"], float(kl), rtol=1e-10, atol=0)
+    kl0 = kl_divergence(
+        MultivariateNormal(initial.flat_mean, initial.covariance),
+        MultivariateNormal(demos.flat_mean, demos.covariance),
+    )
+    assert_close(m["kl_to_demos_initial"], float(kl0), rtol=1e-10, atol=0)
+    assert_close(m["mean_max_deviation"], 2.5, rtol=1e-12, atol=0)
+    # near = {2} (demo mean 0.5 from the wall), S = 2: far = t > 6; ratios 0.25 and 0.5
+    assert_close(m["variance_ratio_far"], 0.375, rtol=1e-12, atol=0)
+    assert m["optimize_seconds"] == 1.25 and m["iterations"] == 7
+    assert m["converged"] is True and m["status"] == "converged"
+    assert m["merge_repaired"] is True
+    assert m["warnings"] == []
+    json.dumps(m, allow_nan=False)  # JSON-ready
+
+
+def test_variance_ratio_far_null_and_all_far():
+    demos, final, _, result = make_problem()
+    g = torch.Generator().manual_seed(0)
+    m = compute_metrics(final, demos, wall_sdf, 1.0, 6, result, g, n_samples=50)
+    assert m["variance_ratio_far"] is None  # |t - 2| > 12 never holds for T = 12
+    assert any("variance_ratio_far" in w for w in m["warnings"])
+
+    def far_away(p):
+        return p[..., 1] + 100.0
+
+    m = compute_metrics(final, demos, far_away, 1.0, 6, result, g, n_samples=50)
+    want = (final.variance / demos.variance).mean()  # no near step: every step is far
+    assert_close(m["variance_ratio_far"], float(want), rtol=1e-12, atol=0)
+    assert m["collision_free_rate"] == 1.0
+
+
+def test_non_finite_values_become_null_with_a_warning():
+    demos, final, _, result = make_problem()
+    result.seconds = float("nan")
+    result.status = "max_iterations"
+    m = compute_metrics(
+        final, demos, wall_sdf, 1.0, 2, result, torch.Generator().manual_seed(0), n_samples=20
+    )
+    assert m["optimize_seconds"] is None
+    assert any("optimize_seconds" in w for w in m["warnings"])
+    assert m["converged"] is False
+    json.dumps(m, allow_nan=False)
+
+
+def test_short_trajectory_has_no_jerk():
+    mean = torch.zeros(3, 2, dtype=torch.float64)
+    g3 = diag_gaussian(mean, torch.ones(3, 2, dtype=torch.float64))
+    result = SimpleNamespace(
+        initial=g3,
+        seconds=0.1,
+        iterations=1,
+        status="converged",
+        merge=SimpleNamespace(repaired=False),
+    )
+    m = compute_metrics(
+        g3, g3, wall_sdf, 1.0, 2, result, torch.Generator().manual_seed(0), n_samples=10
+    )
+    assert m["jerk_ratio"] is None
+    assert_close(m["kl_to_demos"], 0.0, rtol=0, atol=1e-12)

@@ -1,0 +1,157 @@
+"""Figures (viz/) and the TensorBoard logger (tracking/)."""
+
+from types import SimpleNamespace
+
+import pytest
+import torch
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
+
+from torch_demoopt.demos import Demonstrations
+from torch_demoopt.distributions.gaussian import TrajectoryGaussian
+from torch_demoopt.scene import Scene
+from torch_demoopt.tracking import TensorBoardLogger, flatten_hparams
+from torch_demoopt.viz import (
+    FIGURE_NAMES,
+    make_figures,
+    plot_curves,
+    plot_demos,
+    plot_dofs,
+    plot_samples,
+    save_figures,
+)
+
+T = 10
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def problem(D):  # noqa: N803
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(4, T, D, generator=g, dtype=torch.float64).cumsum(1)
+    demos = Demonstrations(x, units="mm")
+    dist = TrajectoryGaussian(x.mean(0), torch.eye(T * D, dtype=torch.float64))
+    result = SimpleNamespace(
+        final=dist,
+        demos=dist,
+        initial=dist,
+        history={
+            "reward/mean": torch.tensor([-2.0, -1.0]),
+            "kl/demos": torch.tensor([1.0, 0.5]),
+            "cost/obstacle": torch.tensor([3.0, 1.0]),
+        },
+    )
+    return demos, result
+
+
+@pytest.mark.parametrize("D", [1, 2, 3])
+def test_figures_are_figures_and_save_as_png(tmp_path, D):  # noqa: N803
+    demos, result = problem(D)
+    scene = None
+    if D in (2, 3):
+        scene = Scene.from_config(
+            [
+                {"kind": "sphere", "center": [0.0] * D, "radius": 1.0},
+                {"kind": "box", "center": [3.0] * D, "size": [1.0] * D},
+            ],
+            D,
+            0.5,
+        )
+    figs = make_figures(demos, result, scene)
+    assert tuple(figs) == FIGURE_NAMES
+    assert all(isinstance(f, Figure) for f in figs.values())
+    paths = save_figures(tmp_path, figs)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(f"{n}.png" for n in FIGURE_NAMES)
+    for p in paths.values():
+        assert p.read_bytes()[:8] == PNG_MAGIC
+
+
+def test_obstacles_and_safety_margin_are_drawn():
+    demos, _ = problem(2)
+    scene = Scene.from_config(
+        [
+            {"kind": "circle", "center": [1.0, 2.0], "radius": 1.5},
+            {"kind": "box", "center": [3.0, 0.0], "size": [2.0, 1.0]},
+        ],
+        2,
+        0.5,
+    )
+    ax = plot_demos(demos, scene).axes[0]
+    circles = [p for p in ax.patches if isinstance(p, Circle)]
+    rects = [p for p in ax.patches if isinstance(p, Rectangle)]
+    assert sorted(c.radius for c in circles) == [1.5, 2.0]  # obstacle and obstacle + eps
+    assert sorted((r.get_width(), r.get_height()) for r in rects) == [(2.0, 1.0), (3.0, 2.0)]
+
+
+def test_samples_figure_counts_colliding_samples():
+    x = torch.zeros(5, T, 2, dtype=torch.float64)
+    x[:2, 4, 1] = -1.0  # two samples dip below the wall y = -0.5
+
+    def sdf(p):
+        return p[..., 1] + 0.5
+
+    fig = plot_samples(x, None, x[0], sdf)
+    assert "2 touching" in fig.texts[0].get_text()
+    assert len(fig.axes[0].lines) == 5 + 1  # samples + mean
+
+
+def test_dof_and_curve_figures_have_one_axis_per_item():
+    demos, result = problem(3)
+    assert len(plot_dofs(result.final, result.demos, result.initial).axes) == 3
+    assert len(plot_curves(result.history).axes) == 3
+    assert len(plot_curves({"reward/mean": torch.tensor([1.0])}).axes) == 1
+
+
+def test_flatten_hparams():
+    flat = flatten_hparams(
+        {
+            "optimizer": {"B": 1.0, "samples": 40},
+            "task": {"demos": None},
+            "scene": {"obstacles": [{"kind": "circle", "radius": 3}]},
+            "seed": 1,
+        }
+    )
+    assert flat == {
+        "optimizer.B": 1.0,
+        "optimizer.samples": 40,
+        "task.demos": "null",
+        "scene.obstacles": '[{"kind": "circle", "radius": 3}]',
+        "seed": 1,
+    }
+
+
+def test_logger_writes_scalars_figures_and_hparams(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    demos, result = problem(2)
+    log = TensorBoardLogger(tmp_path, enabled=True)
+    assert list(tmp_path.iterdir()) == []  # nothing written before the first call
+    for it, (r, c) in enumerate([(-2.0, 3.0), (-1.0, 1.0)]):
+        log.log_scalars(it, {"reward/mean": r, "cost/obstacle": c, "reps/eta": float("nan")})
+    log.log_figure("figures/demos", plot_demos(demos))
+    log.log_hparams(
+        {"optimizer": {"B": 1.0}},
+        {"kl_to_demos": 2.5, "converged": True, "variance_ratio_far": None, "status": "x"},
+    )
+    log.close()
+    assert any(p.name.startswith("events.out.tfevents") for p in tmp_path.iterdir())
+    assert all(p.is_file() for p in tmp_path.iterdir())  # hparams: same run, no subfolder
+
+    acc = EventAccumulator(str(tmp_path), size_guidance={"images": 0, "scalars": 0})
+    acc.Reload()
+    tags = acc.Tags()
+    assert [(s.step, s.value) for s in acc.Scalars("reward/mean")] == [(0, -2.0), (1, -1.0)]
+    assert [s.value for s in acc.Scalars("cost/obstacle")] == [3.0, 1.0]
+    assert "reps/eta" not in tags["scalars"]  # non-finite values are skipped
+    assert "figures/demos" in tags["images"]
+    assert acc.Scalars("metrics/kl_to_demos")[0].value == 2.5
+    assert acc.Scalars("metrics/converged")[0].value == 1.0
+    assert "metrics/variance_ratio_far" not in tags["scalars"]
+
+
+def test_disabled_logger_writes_nothing(tmp_path):
+    demos, _ = problem(2)
+    with TensorBoardLogger(tmp_path, enabled=False) as log:
+        log.log_scalars(0, {"reward/mean": 1.0})
+        log.log_figure("figures/demos", plot_demos(demos))
+        log.log_hparams({"a": 1}, {"m": 1.0})
+    assert list(tmp_path.iterdir()) == []

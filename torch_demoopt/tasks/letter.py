@@ -1,0 +1,123 @@
+"""The letter task (seed section 3.3): redraw handwritten demonstrations around obstacles.
+
+Wires the pieces of one problem together from a config: demonstrations (a LASA shape or a
+user file) -> demonstration distribution d (section 3.1.1) -> scene and grid distance
+field -> per-step obstacle reward (eq. 3.2). The optimiser itself is not called here.
+
+Everything lives in task space: the demos are positions of dimension D = 2 or 3 and the
+obstacles are given in the same units and axes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import torch
+
+from torch_demoopt.config.schema import DEVICES, DTYPES, Config
+from torch_demoopt.costs.obstacle import ObstacleReward
+from torch_demoopt.demos import Demonstrations, load_demos, load_lasa
+from torch_demoopt.distributions.fit import fit_trajectory_gaussian
+from torch_demoopt.distributions.gaussian import TrajectoryGaussian
+from torch_demoopt.errors import UserInputError
+from torch_demoopt.scene import GridSDF, Scene
+
+__all__ = ["DEFAULT_GRID_RESOLUTION", "LetterProblem", "build_letter_problem", "resolve_device"]
+
+# grid points per axis when scene.grid_resolution is null: 256^2 is ~0.2 mm on a LASA letter;
+# 96^3 keeps a 3-D float64 grid at 7 MB
+DEFAULT_GRID_RESOLUTION = {2: 256, 3: 96}
+
+
+class LetterProblem(NamedTuple):
+    """What `build_letter_problem` returns (unpacks as a 5-tuple).
+
+    demos: the time-normalised demonstrations, positions (K, T, D) [demo units].
+    demo_dist: d, mean (T, D), covariance (T*D, T*D).
+    scene: the obstacles.
+    reward_fn: (N, T, D) positions -> (N, T) per-step rewards (eq. 3.2, scaled; <= 0).
+    sdf: the grid distance field the reward reads, (..., D) -> (...) [demo units].
+    """
+
+    demos: Demonstrations
+    demo_dist: TrajectoryGaussian
+    scene: Scene
+    reward_fn: Callable[[torch.Tensor], torch.Tensor]
+    sdf: GridSDF
+
+
+def resolve_dtype(name: str) -> torch.dtype:
+    """ "float64" | "float32" -> torch dtype."""
+    if name not in DTYPES:
+        raise UserInputError(f"dtype={name!r} is not supported; choose one of {list(DTYPES)}.")
+    return getattr(torch, name)
+
+
+def resolve_device(name: str) -> torch.device:
+    """ "cpu" | "cuda" | "auto" (cuda if available) -> torch device."""
+    if name not in DEVICES:
+        raise UserInputError(f"device={name!r} is not supported; choose one of {list(DEVICES)}.")
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise UserInputError("device=cuda but no CUDA device is available; use device=cpu.")
+    return torch.device(name)
+
+
+def _as_config(cfg) -> Config:
+    # the library takes dataclasses: turn a composed DictConfig into the schema objects
+    if isinstance(cfg, Config):
+        return cfg
+    from omegaconf import DictConfig, OmegaConf
+
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_object(cfg)
+    raise TypeError(f"expected a Config or a composed DictConfig, got {type(cfg).__name__}")
+
+
+def build_letter_problem(cfg) -> LetterProblem:
+    """Build demonstrations, d, scene, reward and distance field from a config.
+
+    Args:
+        cfg: `torch_demoopt.config.Config` (or the DictConfig Hydra composed from it). Read:
+            task.{shape, demos, points, regularization}, scene.*, dtype, device.
+
+    Returns:
+        `LetterProblem` (demos, demo_dist, scene, reward_fn, sdf), all in cfg.dtype on
+        cfg.device.
+
+    Raises:
+        UserInputError: unknown shape, bad demo file, demos not 2-D/3-D, bad obstacles,
+            bad safety radius / weight / grid settings, unsupported dtype or device.
+    """
+    cfg = _as_config(cfg)
+    dtype, device = resolve_dtype(cfg.dtype), resolve_device(cfg.device)
+    task, sc = cfg.task, cfg.scene
+
+    if task.demos:
+        demos = load_demos(task.demos, task.points)
+    else:
+        demos = load_lasa(task.shape, task.points)
+    if demos.D not in (2, 3):
+        raise UserInputError(
+            f"{demos.source}: the letter task works in task space and needs 2-D or 3-D "
+            f"positions, but the demonstrations have D = {demos.D} degrees of freedom."
+        )
+    demos = demos.to(dtype=dtype, device=device)
+    demo_dist = fit_trajectory_gaussian(demos.positions, task.regularization)
+
+    scene = Scene.from_config(list(sc.obstacles), demos.D, sc.safety_radius)
+    if not (sc.grid_margin >= 0):
+        raise UserInputError(
+            f"scene.grid_margin={sc.grid_margin} must be >= 0 (a fraction of the bounding box)."
+        )
+    lower, upper = scene.bounds_around(demos.positions, 0.0)
+    margin = float(sc.grid_margin * (upper - lower).max())
+    lower, upper = scene.bounds_around(demos.positions, margin)
+    resolution = sc.grid_resolution
+    if resolution is None:
+        resolution = DEFAULT_GRID_RESOLUTION[demos.D]
+    sdf = scene.grid_sdf(lower, upper, resolution, dtype=dtype, device=device)
+    reward_fn = ObstacleReward(sdf, sc.safety_radius, sc.obstacle_weight)
+    return LetterProblem(demos, demo_dist, scene, reward_fn, sdf)

@@ -1,0 +1,282 @@
+"""Figures of a run: demonstrations, per-DoF distributions, samples with obstacles, curves.
+
+The figures of the seed's evaluation (e.g. Figs. 3.7-3.16): mean +- 2 sigma per degree of
+freedom of the demonstration, initial and optimised distributions, and samples of the
+optimised distribution in the workspace with the obstacles and their safety margin.
+
+Figures are built on `matplotlib.figure.Figure` directly (Agg canvas, no pyplot state), so
+they work headless and never open windows; every function returns the Figure.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+import torch
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
+from torch import Tensor
+
+from torch_demoopt.distributions.gaussian import TrajectoryGaussian
+from torch_demoopt.io import atomic_path
+
+__all__ = [
+    "FIGURE_NAMES",
+    "draw_obstacles",
+    "make_figures",
+    "plot_curves",
+    "plot_demos",
+    "plot_dofs",
+    "plot_samples",
+    "save_figures",
+]
+
+FIGURE_NAMES = ("demos", "dofs", "samples", "curves")
+
+
+def _figure(nrows: int = 1, ncols: int = 1, size=(6.0, 4.5)):
+    fig = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    return fig, axes
+
+
+def _np(x: Tensor):
+    return x.detach().to("cpu", torch.float64).numpy()
+
+
+def _is_plane(D: int) -> bool:  # noqa: N803
+    return D in (2, 3)
+
+
+def draw_obstacles(ax, scene, safety_radius: float | None = None) -> None:
+    """Draw the scene's obstacles (projected on the first two axes) and their safety margin.
+
+    Args:
+        ax: matplotlib Axes in world coordinates (x, y).
+        scene: `torch_demoopt.scene.Scene` (or None: nothing drawn).
+        safety_radius: eps [world units]; default the scene's; the margin is dashed.
+    """
+    if scene is None:
+        return
+    eps = scene.safety_radius if safety_radius is None else safety_radius
+    for i, ob in enumerate(scene.obstacles):
+        label = "obstacle" if i == 0 else None
+        mlabel = "safety margin" if i == 0 else None
+        cx, cy = ob.center[0], ob.center[1]
+        if hasattr(ob, "radius"):
+            ax.add_patch(Circle((cx, cy), ob.radius, color="0.3", alpha=0.6, label=label))
+            ax.add_patch(
+                Circle((cx, cy), ob.radius + eps, fill=False, ls="--", color="0.3", label=mlabel)
+            )
+        else:
+            sx, sy = ob.size[0], ob.size[1]
+            ax.add_patch(
+                Rectangle((cx - sx / 2, cy - sy / 2), sx, sy, color="0.3", alpha=0.6, label=label)
+            )
+            ax.add_patch(
+                Rectangle(
+                    (cx - sx / 2 - eps, cy - sy / 2 - eps),
+                    sx + 2 * eps,
+                    sy + 2 * eps,
+                    fill=False,
+                    ls="--",
+                    color="0.3",
+                    label=mlabel,
+                )
+            )
+
+
+def _dof_labels(D: int, dof_names, units: str) -> list[str]:  # noqa: N803
+    names = list(dof_names) if dof_names else [f"dof {d}" for d in range(D)]
+    return [f"{n} [{units}]" if units else n for n in names]
+
+
+def plot_demos(demos, scene=None) -> Figure:
+    """The demonstrations: in the plane (D = 2, 3: first two axes) or per DoF over time.
+
+    Args:
+        demos: `Demonstrations`, positions (K, T, D) [demos.units].
+        scene: optional `Scene` whose obstacles are drawn (plane view only).
+    """
+    x = _np(demos.positions)
+    K, T, D = x.shape  # noqa: N806
+    labels = _dof_labels(D, demos.dof_names, demos.units)
+    if _is_plane(D):
+        fig, axes = _figure()
+        ax = axes[0, 0]
+        for k in range(K):
+            ax.plot(x[k, :, 0], x[k, :, 1], lw=1.2, label=demos.names[k] if K <= 10 else None)
+        ax.plot(x[:, 0, 0], x[:, 0, 1], "k.", ms=6)
+        ax.plot(x[:, -1, 0], x[:, -1, 1], "k*", ms=8)
+        draw_obstacles(ax, scene)
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.legend(fontsize="x-small")
+    else:
+        fig, axes = _figure(D, 1, size=(6.0, 2.0 * D))
+        for d in range(D):
+            for k in range(K):
+                axes[d, 0].plot(range(T), x[k, :, d], lw=1.0)
+            axes[d, 0].set_ylabel(labels[d])
+        axes[-1, 0].set_xlabel("time step")
+    fig.suptitle(f"demonstrations ({demos.source or f'K={K}'})")
+    return fig
+
+
+def _band(
+    ax, g: TrajectoryGaussian, d: int, label: str, color, ls="-", alpha=0.2, fill: bool = True
+) -> None:
+    mean = _np(g.mean[:, d])
+    std = _np(g.variance[:, d].clamp_min(0).sqrt())
+    t = range(len(mean))
+    ax.plot(t, mean, ls=ls, color=color, label=f"{label} mean")
+    if fill:
+        ax.fill_between(
+            t, mean - 2 * std, mean + 2 * std, color=color, alpha=alpha, lw=0, label=f"{label} ±2σ"
+        )
+    else:
+        ax.plot(t, mean - 2 * std, ls=":", color=color, label=f"{label} ±2σ")
+        ax.plot(t, mean + 2 * std, ls=":", color=color)
+
+
+def plot_dofs(
+    final: TrajectoryGaussian,
+    demos: TrajectoryGaussian,
+    initial: TrajectoryGaussian | None = None,
+    dof_names=None,
+    units: str = "",
+) -> Figure:
+    """Mean ± 2σ per DoF over time: demonstrations, initial and optimised distributions.
+
+    Args:
+        final, demos, initial: mean (T, D), covariance (T*D, T*D); initial optional.
+        dof_names: D labels; units: unit of the positions.
+    """
+    D = final.D  # noqa: N806
+    labels = _dof_labels(D, dof_names, units)
+    fig, axes = _figure(D, 1, size=(7.0, 2.4 * D))
+    for d in range(D):
+        ax = axes[d, 0]
+        _band(ax, demos, d, "demos", "0.4", alpha=0.25)
+        if initial is not None:
+            _band(ax, initial, d, "initial", "tab:orange", ls="--", fill=False)
+        _band(ax, final, d, "optimised", "tab:blue", alpha=0.25)
+        ax.set_ylabel(labels[d])
+    axes[-1, 0].set_xlabel("time step")
+    axes[0, 0].legend(fontsize="x-small", ncol=3)
+    return fig
+
+
+def plot_samples(
+    samples: Tensor,
+    scene=None,
+    mean: Tensor | None = None,
+    sdf: Callable[[Tensor], Tensor] | None = None,
+    demo_mean: Tensor | None = None,
+) -> Figure:
+    """Samples of a distribution with the obstacles (plane view for D = 2, 3).
+
+    Args:
+        samples: (n, T, D) trajectories [world units].
+        scene: optional `Scene`, drawn with its safety margin.
+        mean: optional (T, D) mean drawn on top.
+        sdf: optional distance field; samples that touch an obstacle (sdf <= 0 at some
+            step) are drawn red and counted in the title.
+        demo_mean: optional (T, D) demo mean, dashed.
+    """
+    x = _np(samples)
+    n, T, D = x.shape  # noqa: N806
+    hit = None
+    if sdf is not None:
+        with torch.no_grad():
+            hit = _np((sdf(samples) <= 0).any(-1).double()) > 0.5  # (n,)
+    colors = ["tab:red" if hit is not None and hit[i] else "tab:blue" for i in range(n)]
+    if _is_plane(D):
+        fig, axes = _figure()
+        ax = axes[0, 0]
+        for i in range(n):
+            ax.plot(x[i, :, 0], x[i, :, 1], color=colors[i], alpha=0.25, lw=0.8)
+        if demo_mean is not None:
+            m = _np(demo_mean)
+            ax.plot(m[:, 0], m[:, 1], "k--", lw=1.5, label="demo mean")
+        if mean is not None:
+            m = _np(mean)
+            ax.plot(m[:, 0], m[:, 1], color="navy", lw=2.0, label="mean")
+        draw_obstacles(ax, scene)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x")
+        ax.set_ylabel("y")
+        ax.legend(fontsize="x-small")
+    else:
+        fig, axes = _figure(D, 1, size=(6.0, 2.0 * D))
+        for d in range(D):
+            for i in range(n):
+                axes[d, 0].plot(range(T), x[i, :, d], color=colors[i], alpha=0.25, lw=0.8)
+        axes[-1, 0].set_xlabel("time step")
+    title = f"{n} samples"
+    if hit is not None:
+        title += f", {int(hit.sum())} touching an obstacle (red)"
+    fig.suptitle(title)
+    return fig
+
+
+def plot_curves(history: Mapping[str, Tensor]) -> Figure:
+    """Per-iteration curves: reward/mean, kl/demos (and cost/obstacle if present).
+
+    Args:
+        history: tag -> (iterations,) values, as in `OptimizationResult.history`.
+    """
+    tags = [t for t in ("reward/mean", "kl/demos", "cost/obstacle") if t in history]
+    fig, axes = _figure(max(len(tags), 1), 1, size=(6.0, 2.2 * max(len(tags), 1)))
+    for ax, tag in zip(axes[:, 0], tags, strict=False):
+        v = _np(torch.as_tensor(history[tag]).reshape(-1))
+        ax.plot(range(1, len(v) + 1), v, marker="." if len(v) < 30 else None)
+        if tag == "kl/demos" and len(v) and v.min() > 0:
+            ax.set_yscale("log")  # it falls by orders of magnitude from the start
+        ax.set_ylabel(tag)
+    axes[-1, 0].set_xlabel("iteration")
+    return fig
+
+
+def make_figures(demos, result, scene=None, samples: Tensor | None = None, sdf=None) -> dict:
+    """The four figures of a run, keyed by `FIGURE_NAMES`.
+
+    Args:
+        demos: `Demonstrations` (positions (K, T, D)).
+        result: `OptimizationResult` or `LoadedResult` (final, demos, initial, history).
+        scene: optional `Scene`.
+        samples: (n, T, D) samples of result.final for the samples figure (default: 100
+            drawn with a fixed seed).
+        sdf: optional distance field to mark colliding samples.
+    """
+    if samples is None:
+        g = torch.Generator(device=result.final.mean.device).manual_seed(0)
+        samples = result.final.sample(100, g)
+    return {
+        "demos": plot_demos(demos, scene),
+        "dofs": plot_dofs(result.final, result.demos, result.initial, demos.dof_names, demos.units),
+        "samples": plot_samples(samples, scene, result.final.mean, sdf, result.demos.mean),
+        "curves": plot_curves(result.history),
+    }
+
+
+def save_figures(
+    run_dir: str | os.PathLike, figures: Mapping[str, Figure], dpi: int = 110
+) -> dict[str, Path]:
+    """Write each figure to ``<run_dir>/<name>.png`` atomically.
+
+    Returns:
+        name -> path written.
+    """
+    out = {}
+    for name, fig in figures.items():
+        path = Path(run_dir) / f"{name}.png"
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=dpi)
+        out[name] = path
+    return out
