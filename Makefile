@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	# torch first, pinned to the local CPU wheel, so nothing pulls a CUDA build
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e ".[lasa,test]"
+	$(BIN)/python -m pip install --quiet -e ".[lasa,test,launchers]"
 	touch $(STAMP)
 
 venv: $(STAMP)
