@@ -7,7 +7,7 @@ import torch
 from torch.testing import assert_close
 
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian, kl_divergence
-from torch_demoopt.optim.reps import reps_dual, reps_step, reps_weights, solve_dual
+from torch_demoopt.optim.reps import DemoTarget, reps_dual, reps_step, reps_weights, solve_dual
 
 DT = torch.float64
 
@@ -67,7 +67,7 @@ def test_step_respects_kl_bound(epsilon):
     x, qm, qc, dm, dc = _window_problem()
     reward = -((x - 1.0).square().sum(-1))  # pulls towards (1, ..., 1)
     active = torch.ones(x.shape[0], x.shape[-1], dtype=torch.bool)
-    mean, cov, info = reps_step(x, reward, active, qm, qc, dm, dc, B=1.0, epsilon=epsilon)
+    mean, cov, info = reps_step(x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=1.0, epsilon=epsilon)
     kl = kl_divergence(mean, torch.linalg.cholesky(cov), qm, torch.linalg.cholesky(qc))
     assert torch.all(kl <= epsilon * (1 + 1e-5))
     assert_close(kl, info.kl_step)
@@ -78,14 +78,14 @@ def test_no_active_coordinates_gives_the_analytic_geometric_interpolation():
     x, qm, qc, dm, dc = _window_problem()
     reward = torch.zeros(x.shape[:2], dtype=DT)
     active = torch.zeros(x.shape[0], x.shape[-1], dtype=torch.bool)
-    mean, cov, info = reps_step(x, reward, active, qm, qc, dm, dc, B=1.0, epsilon=1e6)
+    mean, cov, info = reps_step(x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=1.0, epsilon=1e6)
     # huge bound: eta* = 0, a = 1, the step lands exactly on d
     assert torch.all(info.eta == 0)
     assert_close(mean, dm, rtol=1e-8, atol=1e-8)
     assert_close(cov, dc, rtol=1e-8, atol=1e-8)
     # with a binding bound the result is g_a: precision and precision-mean interpolate
     mean2, cov2, info2 = reps_step(
-        x, reward, active, qm, qc, dm, dc, B=1.0, epsilon=0.2, kl_guard=False
+        x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=1.0, epsilon=0.2, kl_guard=False
     )
     assert torch.all(info2.eta > 0)
     a = (1.0 / (1.0 + info2.eta))[:, None, None]
@@ -96,20 +96,24 @@ def test_no_active_coordinates_gives_the_analytic_geometric_interpolation():
     assert_close(mean2, torch.linalg.solve(prec, h), rtol=1e-6, atol=1e-6)
 
 
-def test_all_active_reduces_to_weighted_ml():
+def test_all_active_reduces_to_shrunk_weighted_ml():
     x, qm, qc, dm, dc = _window_problem(N=300)
     reward = -x[..., 0].square()
     active = torch.ones(x.shape[0], x.shape[-1], dtype=torch.bool)
     mean, cov, info = reps_step(
-        x, reward, active, qm, qc, dm, dc, B=0.0, epsilon=0.3, kl_guard=False
+        x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=0.0, epsilon=0.3, kl_guard=False
     )
     # B = 0: plain REPS, weights exp(R / eta); the fit is the weighted ML fit (3.21-3.22)
     w = torch.softmax(reward / info.eta[:, None], -1)
     ref_mean = (w[..., None] * x).sum(1)
     diff = x - ref_mean[:, None]
     ref_cov = (diff * w[..., None]).mT @ diff / (1 - w.square().sum(-1))[:, None, None]
+    # shrunk towards the analytic part (here q itself, as B = 0) by dim / (dim + ESS)
+    ess = 1.0 / w.square().sum(-1)
+    lam = (x.shape[-1] / (x.shape[-1] + ess))[:, None, None]
+    assert_close(info.ess, ess)
     assert_close(mean, ref_mean, rtol=1e-6, atol=1e-6)
-    assert_close(cov, ref_cov, rtol=1e-6, atol=1e-6)
+    assert_close(cov, (1 - lam) * ref_cov + lam * qc, rtol=1e-6, atol=1e-6)
     assert torch.all(info.ess > 1)
 
 
@@ -117,6 +121,6 @@ def test_float32_step_is_finite():
     x, qm, qc, dm, dc = (t.float() for t in _window_problem())
     reward = -x.square().sum(-1)
     active = torch.ones(x.shape[0], x.shape[-1], dtype=torch.bool)
-    mean, cov, info = reps_step(x, reward, active, qm, qc, dm, dc, B=1.0, epsilon=0.5)
+    mean, cov, info = reps_step(x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=1.0, epsilon=0.5)
     assert mean.dtype == torch.float32 and torch.isfinite(mean).all() and torch.isfinite(cov).all()
     assert math.isfinite(float(info.eta.max()))

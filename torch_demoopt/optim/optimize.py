@@ -37,7 +37,7 @@ from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.optim.coupling import shared_weights
 from torch_demoopt.optim.merge import MERGES, MergeInfo, average_merge, merge_windows
-from torch_demoopt.optim.reps import reps_step
+from torch_demoopt.optim.reps import DemoTarget, reps_step
 from torch_demoopt.optim.windows import Windows
 
 # per-step rewards: trajectories (N, T', D) -> (N, T'); must be pointwise in time
@@ -54,8 +54,9 @@ class OptimizerConfig:
     samples: rollouts per iteration (N).
     iterations: iteration cap.
     zeta: exploration added to diag(Sigma_D) at the start, relative to the data variance.
-    tol: relative change of the objective (reward - B KL) between two blocks of
-        `patience` iterations below which the run counts as converged.
+    tol: the run counts as converged when the mean expected reward and the mean KL to the
+        demos over the last `patience` iterations both differ from the block before by at
+        most this fraction (of their size, floor 1).
     patience: block length for the convergence test.
     """
 
@@ -64,7 +65,7 @@ class OptimizerConfig:
     samples: int = 200
     iterations: int = 100
     zeta: float = 0.1
-    tol: float = 1e-3
+    tol: float = 1e-2
     patience: int = 10
 
 
@@ -175,7 +176,7 @@ def optimize(
 
     q0 = init if init is not None else uncorrelated_start(demos, config.zeta)
     d_w = demos.windows(windows.starts.to(demos.mean.device), S)
-    d_mean, d_cov = d_w.flat_mean, d_w.covariance
+    target = DemoTarget.from_moments(d_w.flat_mean, d_w.covariance)
     steps = windows.steps().to(demos.mean.device)
 
     q_global = q0
@@ -183,7 +184,6 @@ def optimize(
     eta = None
     hist: dict[str, list[float]] = {k: [] for k in (
         "reward/mean", "kl/demos", "reps/eta", "reps/ess", "reps/kl_step", "reps/step_fraction")}
-    objective: list[float] = []
     status = "max_iterations"
     it = 0
     bar = tqdm(range(config.iterations), disable=not progress, desc="REPS", leave=False)
@@ -211,7 +211,7 @@ def optimize(
             total_reward = reward.mean(1).sum() * T / (W * S)  # window sums, rescaled
         active = active.repeat_interleave(D, dim=-1)  # (W, m)
         new_mean, new_cov, info = reps_step(
-            xw, reward, active, q_w.flat_mean, q_w.covariance, d_mean, d_cov,
+            xw, reward, active, q_w.flat_mean, q_w.covariance, target,
             config.B, config.epsilon, eta, couple, window.coupled,
         )
         eta = info.eta
@@ -232,14 +232,13 @@ def optimize(
         }
         for k, v in stats.items():
             hist[k].append(v)
-        objective.append(stats["reward/mean"] - config.B * stats["kl/demos"])
         if not all(math.isfinite(v) for v in stats.values()):
             raise FloatingPointError(f"non-finite optimisation statistics at iteration {it}: {stats}")
         if callback is not None:
             callback(it, stats, x)
         if progress:
             bar.set_postfix(reward=f"{stats['reward/mean']:.3g}", kl=f"{stats['kl/demos']:.3g}")
-        if _converged(objective, config.patience, config.tol):
+        if _converged(hist, config.patience, config.tol):
             status = "converged"
             break
     bar.close()
@@ -270,9 +269,15 @@ def _check_reward(r: Tensor, shape: tuple[int, int]) -> None:
         raise FloatingPointError("reward_fn returned NaN or inf")
 
 
-def _converged(objective: list[float], patience: int, tol: float) -> bool:
-    if len(objective) < 2 * patience:
-        return False
-    recent = sum(objective[-patience:]) / patience
-    before = sum(objective[-2 * patience : -patience]) / patience
-    return abs(recent - before) <= tol * max(abs(recent), abs(before), 1.0)
+def _converged(hist: dict[str, list[float]], patience: int, tol: float) -> bool:
+    """Expected reward and KL to the demos both settled: their means over the last two
+    blocks of `patience` iterations differ by at most `tol` relative (floor 1)."""
+    for key in ("reward/mean", "kl/demos"):
+        values = hist[key]
+        if len(values) < 2 * patience:
+            return False
+        recent = sum(values[-patience:]) / patience
+        before = sum(values[-2 * patience : -patience]) / patience
+        if abs(recent - before) > tol * max(abs(recent), abs(before), 1.0):
+            return False
+    return True

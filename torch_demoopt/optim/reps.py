@@ -26,14 +26,19 @@ What this module adds to the seed, and why (each a hole the seed leaves open):
   estimated from samples, with weights exp(R / tau) g_a(x_A) / q(x_A) on the
   low-dimensional active marginal. With no active step the update is exactly g_a, so the
   policy converges to the demo distribution deterministically (seed Figs. 3.7-3.8); with
-  every step active it is exactly the seed's weighted ML update.
+  every step active it is the seed's weighted ML update (shrunk, see below).
+
+* **Shrinkage.** The sample covariance of the active block is estimated from an effective
+  sample size (ESS) that is often not much larger than its dimension k; it is shrunk
+  towards the analytic covariance g_a by k / (k + ESS), the usual noise-to-signal weight,
+  so estimation noise does not masquerade as a change of the policy (measured on LASA
+  Leaf_1, window 21: collision-free 0.002 without, 1.000 with).
 
 * **KL guard.** The bound holds for the sample distribution at eta*; the fitted Gaussian
   can still step further. Where KL(p || q) > eps the step is shortened by moment
   interpolation between q and p (always a valid covariance) until it holds.
 
-The analytic parts use the eigen-decomposition of d in q's whitened coordinates: with
-q = N(0, I) there, d = N(beta, diag(s)), and every quantity of g_a is elementwise.
+The analytic part needs d only through its precision, factorised once (`DemoTarget`).
 """
 
 from __future__ import annotations
@@ -148,14 +153,40 @@ class StepInfo:
     active: Tensor  # number of active coordinates
 
 
+@dataclass
+class DemoTarget:
+    """The demonstration distribution per window, factorised once for all iterations.
+
+    mean (W, m), chol (W, m, m) lower Cholesky factor of the covariance,
+    prec (W, m, m) its inverse and prec_mean (W, m) = prec @ mean.
+    """
+
+    mean: Tensor
+    chol: Tensor
+    prec: Tensor
+    prec_mean: Tensor
+
+    @classmethod
+    def from_moments(cls, mean: Tensor, cov: Tensor) -> DemoTarget:
+        chol = cholesky(cov, "demonstration covariance")
+        prec = symmetrize(torch.cholesky_inverse(chol))
+        return cls(mean, chol, prec, (prec @ mean[..., None])[..., 0])
+
+
+def _log_density(x: Tensor, mean: Tensor, chol: Tensor) -> Tensor:
+    """(W, N, m) points, (W, m) mean, (W, m, m) Cholesky factor -> (W, N) log-density."""
+    z = torch.linalg.solve_triangular(chol, (x - mean[:, None, :]).mT, upper=False)
+    half_logdet = torch.log(chol.diagonal(dim1=-2, dim2=-1)).sum(-1)
+    return -0.5 * z.square().sum(-2) - half_logdet[:, None] - 0.5 * x.shape[-1] * math.log(2 * math.pi)
+
+
 def reps_step(
     x: Tensor,
     reward: Tensor,
     active: Tensor,
     q_mean: Tensor,
     q_cov: Tensor,
-    d_mean: Tensor,
-    d_cov: Tensor,
+    target: DemoTarget,
     B: float,  # noqa: N803
     epsilon: float,
     eta_init: Tensor | None = None,
@@ -170,7 +201,7 @@ def reps_step(
         reward: (W, N) reward of each sample over its window.
         active: (W, m) bool, coordinates the reward depends on (see module docstring).
         q_mean, q_cov: (W, m), (W, m, m) current policy per window.
-        d_mean, d_cov: (W, m), (W, m, m) demonstration distribution per window.
+        target: the demonstration distribution d per window (`DemoTarget`).
         B: weight of KL(p || d); epsilon: bound on KL(p || q) [nats].
         eta_init: (W,) warm start for the dual.
         couple: optional hook mapping the normalised weights (W, N) to the weights the
@@ -182,29 +213,19 @@ def reps_step(
         new mean (W, m), new covariance (W, m, m), StepInfo.
     """
     chol_q = cholesky(q_cov, "policy covariance")
-    # d in q's whitened coordinates: N(delta, Sd); eigenbasis U makes both diagonal
-    a_mat = torch.linalg.solve_triangular(chol_q, d_cov, upper=False)
-    sd = torch.linalg.solve_triangular(chol_q, a_mat.mT, upper=False)
-    s, U = torch.linalg.eigh(symmetrize(sd))  # noqa: N806
-    s = s.clamp_min(torch.finfo(s.dtype).eps * s.amax(-1, keepdim=True))
-    LU = chol_q @ U  # noqa: N806  maps eigen-coordinates u to x - mu_q
-    delta = torch.linalg.solve_triangular(chol_q, (d_mean - q_mean)[..., None], upper=False)
-    beta = (U.mT @ delta)[..., 0]  # (W, m)
-    y = torch.linalg.solve_triangular(chol_q, (x - q_mean[:, None, :]).mT, upper=False)
-    u = (U.mT @ y).mT  # (W, N, m)
-    log_ratio = (-0.5 * s.log()[:, None, :] - 0.5 * (u - beta[:, None, :]).square() / s[:, None, :]
-                 + 0.5 * u.square()).sum(-1)  # log d(x) - log q(x), (W, N)
-
+    log_ratio = _log_density(x, target.mean, target.chol) - _log_density(x, q_mean, chol_q)
     f = reward + B * log_ratio
     eta = solve_dual(f, B, epsilon, eta_init)
     tau = (B + eta).clamp_min(torch.finfo(x.dtype).tiny ** 0.5)
     a = (B / tau)[:, None]  # (W, 1)
 
-    # g_a ∝ d^a q^(1-a), elementwise in the eigenbasis
-    prec = a / s + (1.0 - a)
-    m_u = a * beta / s / prec
-    g_mean = q_mean + (LU @ m_u[..., None])[..., 0]
-    g_cov = symmetrize((LU / prec[:, None, :]) @ LU.mT)
+    # g_a ∝ d^a q^(1-a): precisions and precision-weighted means interpolate
+    prec_q = torch.cholesky_inverse(chol_q)
+    prec_g = symmetrize(a[..., None] * target.prec + (1.0 - a[..., None]) * prec_q)
+    chol_g = cholesky(prec_g, "interpolated precision")
+    h = a * target.prec_mean + (1.0 - a) * (prec_q @ q_mean[..., None])[..., 0]
+    g_mean = torch.cholesky_solve(h[..., None], chol_g)[..., 0]
+    g_cov = symmetrize(torch.cholesky_inverse(chol_g))
 
     # active marginal from the samples (Rao-Blackwellised weights), the rest analytic
     logw = (
@@ -220,8 +241,10 @@ def reps_step(
     gain = g_cov @ masked_inverse(g_cov, active)  # (W, m, m), zero columns off A
     m_hat = torch.where(active, m_a, g_mean)
     new_mean = g_mean + (gain @ (m_hat - g_mean)[..., None])[..., 0]
-    jitter = 1e-10 * q_cov.diagonal(dim1=-2, dim2=-1).mean(-1)[:, None, None]
-    c_a = c_a + jitter * torch.eye(x.shape[-1], dtype=x.dtype, device=x.device)
+    # shrink the sample covariance towards the analytic one by the estimate's noise level
+    dim_a = active.sum(-1).to(x.dtype)
+    lam = (dim_a / (dim_a + ess))[:, None, None]
+    c_a = (1.0 - lam) * c_a + lam * g_cov
     new_cov = symmetrize(g_cov - gain @ g_cov + gain @ c_a @ gain.mT)
 
     new_mean, new_cov, kl_step, frac = _kl_guard(
@@ -251,24 +274,26 @@ def _kl_guard(
     frac = torch.ones_like(kl)
     if not bool(over.any()):
         return p_mean, p_cov, kl, frac
-    t = p_mean.new_tensor(_GUARD_STEPS)  # (E,)
+    if shared:
+        over = torch.ones_like(over)
+    t = p_mean.new_tensor(_GUARD_STEPS).expand(len(kl), -1)  # (W, E)
     diff = p_mean - q_mean  # (W, m)
-    means = q_mean[:, None] + t[None, :, None] * diff[:, None]
-    covs = ((1 - t)[None, :, None, None] * q_cov[:, None] + t[None, :, None, None] * p_cov[:, None]
-            + (t * (1 - t))[None, :, None, None] * diff[:, None, :, None] * diff[:, None, None, :])
+    tt = t[..., None, None]
+    means = q_mean[:, None] + t[..., None] * diff[:, None]
+    covs = ((1 - tt) * q_cov[:, None] + tt * p_cov[:, None]
+            + (tt * (1 - tt)) * diff[:, None, :, None] * diff[:, None, None, :])
     chol_c, info_c = torch.linalg.cholesky_ex(covs)
     good = info_c == 0
     chol_c = torch.where(good[..., None, None], chol_c, chol_q[:, None])
     kls = kl_divergence(means, chol_c, q_mean[:, None], chol_q[:, None])
     fits = good & (kls <= epsilon * (1 + 1e-6))
     fits[:, -1] = True  # t = 0 (no step) always fits
-    first = fits.float().argmax(-1)  # largest fitting t (steps are in decreasing order)
+    first = fits.float().argmax(-1)  # largest fitting t (candidates decrease)
     if shared:
         first = first.amax().expand_as(first)
-        over = torch.ones_like(over)
     rows = torch.arange(len(first), device=first.device)
     sel_mean = torch.where(over[:, None], means[rows, first], p_mean)
     sel_cov = torch.where(over[:, None, None], symmetrize(covs[rows, first]), p_cov)
     sel_kl = torch.where(over, kls[rows, first], kl)
-    frac = torch.where(over, t[first], frac)
+    frac = torch.where(over, t[rows, first], frac)
     return sel_mean, sel_cov, sel_kl, frac
