@@ -6,9 +6,17 @@ import pytest
 import torch
 from torch.testing import assert_close
 
-from torch_demoopt.distributions.fit import Regularization, fit_trajectory_gaussian, uncorrelated_start
+from torch_demoopt.distributions.fit import (
+    Regularization,
+    fit_trajectory_gaussian,
+    uncorrelated_start,
+)
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian, weighted_moments
-from torch_demoopt.distributions.linalg import masked_inverse, masked_log_prob, nearest_positive_definite
+from torch_demoopt.distributions.linalg import (
+    masked_inverse,
+    masked_log_prob,
+    nearest_positive_definite,
+)
 from torch_demoopt.errors import UserInputError
 
 
@@ -23,7 +31,9 @@ def random_gaussian(T=6, D=2, seed=0, dtype=torch.float64):
 def test_log_prob_matches_torch_multivariate_normal():
     p = random_gaussian()
     x = p.sample(7, torch.Generator().manual_seed(1))
-    ref = torch.distributions.MultivariateNormal(p.flat_mean, p.covariance).log_prob(x.reshape(7, -1))
+    ref = torch.distributions.MultivariateNormal(p.flat_mean, p.covariance).log_prob(
+        x.reshape(7, -1)
+    )
     assert_close(p.log_prob(x), ref, rtol=1e-10, atol=1e-10)
 
 
@@ -120,8 +130,12 @@ def test_fit_handles_zero_variance_dof():
 
 
 @pytest.mark.parametrize(
-    "reg", [Regularization(kind="bogus"), Regularization(kind="smooth", strength=1.5),
-            Regularization(kind="ridge", strength=0.0)]
+    "reg",
+    [
+        Regularization(kind="bogus"),
+        Regularization(kind="smooth", strength=1.5),
+        Regularization(kind="ridge", strength=0.0),
+    ],
 )
 def test_bad_regularisation_raises(reg):
     with pytest.raises(UserInputError):

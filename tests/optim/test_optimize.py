@@ -38,8 +38,13 @@ def circle_reward(center, radius, eps=0.5, weight=100.0):
 def test_no_obstacle_recovers_the_demo_distribution(demos_2d):
     """Seed Figs. 3.7-3.8: from the uncorrelated start back to d, correlations included."""
     d = fit_trajectory_gaussian(demos_2d)
-    res = optimize(d, zero_reward, OptimizerConfig(iterations=60, samples=60),
-                   WindowConfig(size="21"), generator=torch.Generator().manual_seed(0))
+    res = optimize(
+        d,
+        zero_reward,
+        OptimizerConfig(iterations=60, samples=60),
+        WindowConfig(size="21"),
+        generator=torch.Generator().manual_seed(0),
+    )
     kl_before = float(res.initial.kl(d))
     kl_after = float(res.final.kl(d))
     assert kl_after < 1e-3 * kl_before
@@ -51,8 +56,13 @@ def test_no_obstacle_recovers_the_demo_distribution(demos_2d):
 
 def test_no_obstacle_with_windows_gets_much_closer_to_the_demos(demos_2d):
     d = fit_trajectory_gaussian(demos_2d)
-    res = optimize(d, zero_reward, OptimizerConfig(iterations=60, samples=60),
-                   WindowConfig(size="5"), generator=torch.Generator().manual_seed(0))
+    res = optimize(
+        d,
+        zero_reward,
+        OptimizerConfig(iterations=60, samples=60),
+        WindowConfig(size="5"),
+        generator=torch.Generator().manual_seed(0),
+    )
     assert float(res.final.kl(d)) < 0.2 * float(res.initial.kl(d))
     # the per-iteration consensus (average + PD repair) biases variances somewhat
     ratio = res.final.variance / d.variance
@@ -62,9 +72,14 @@ def test_no_obstacle_with_windows_gets_much_closer_to_the_demos(demos_2d):
 @pytest.mark.parametrize("coupled", [True, False])
 def test_runs_and_reports(demos_2d, coupled):
     d = fit_trajectory_gaussian(demos_2d)
-    res = optimize(d, circle_reward([5.0, 5.0], 1.0), OptimizerConfig(iterations=5, samples=40),
-                   WindowConfig(size="5", coupled=coupled), MergeConfig("chain"),
-                   generator=torch.Generator().manual_seed(0))
+    res = optimize(
+        d,
+        circle_reward([5.0, 5.0], 1.0),
+        OptimizerConfig(iterations=5, samples=40),
+        WindowConfig(size="5", coupled=coupled),
+        MergeConfig("chain"),
+        generator=torch.Generator().manual_seed(0),
+    )
     assert res.final.mean.shape == (21, 2) and res.final.covariance.shape == (42, 42)
     assert res.windows.mean.shape == (17, 5, 2)
     assert res.status in ("converged", "max_iterations")
@@ -77,8 +92,13 @@ def test_coupled_windows_avoid_an_obstacle_on_the_demo_mean(demos_2d):
     d = fit_trajectory_gaussian(demos_2d)
     center = d.mean[10].tolist()
     reward = circle_reward(center, 1.0)
-    res = optimize(d, reward, OptimizerConfig(iterations=80, samples=150), WindowConfig(size="7"),
-                   generator=torch.Generator().manual_seed(0))
+    res = optimize(
+        d,
+        reward,
+        OptimizerConfig(iterations=80, samples=150),
+        WindowConfig(size="7"),
+        generator=torch.Generator().manual_seed(0),
+    )
     x = res.final.sample(1000, torch.Generator().manual_seed(1))
     free = ((x - torch.tensor(center, dtype=DT)).norm(dim=-1) > 1.0).all(-1).double().mean()
     x0 = d.sample(1000, torch.Generator().manual_seed(1))
@@ -90,8 +110,12 @@ def test_coupled_windows_avoid_an_obstacle_on_the_demo_mean(demos_2d):
 def test_same_seed_same_result(demos_2d):
     d = fit_trajectory_gaussian(demos_2d)
     kw = dict(config=OptimizerConfig(iterations=4, samples=40), window=WindowConfig(size="5"))
-    a = optimize(d, circle_reward([5.0, 5.0], 1.0), generator=torch.Generator().manual_seed(7), **kw)
-    b = optimize(d, circle_reward([5.0, 5.0], 1.0), generator=torch.Generator().manual_seed(7), **kw)
+    a = optimize(
+        d, circle_reward([5.0, 5.0], 1.0), generator=torch.Generator().manual_seed(7), **kw
+    )
+    b = optimize(
+        d, circle_reward([5.0, 5.0], 1.0), generator=torch.Generator().manual_seed(7), **kw
+    )
     assert torch.equal(a.final.covariance, b.final.covariance)
 
 
@@ -116,6 +140,11 @@ def test_bad_parameters_raise(demos_2d, config, window, merge):
 def test_one_dimensional_demos_work():
     demos = smooth_1d(5, 15, torch.Generator().manual_seed(0))
     d = fit_trajectory_gaussian(demos.positions)
-    res = optimize(d, zero_reward, OptimizerConfig(iterations=5, samples=20), WindowConfig(size="3/15"),
-                   generator=torch.Generator().manual_seed(0))
+    res = optimize(
+        d,
+        zero_reward,
+        OptimizerConfig(iterations=5, samples=20),
+        WindowConfig(size="3/15"),
+        generator=torch.Generator().manual_seed(0),
+    )
     assert res.final.mean.shape == (15, 1)

@@ -67,7 +67,9 @@ def test_step_respects_kl_bound(epsilon):
     x, qm, qc, dm, dc = _window_problem()
     reward = -((x - 1.0).square().sum(-1))  # pulls towards (1, ..., 1)
     active = torch.ones(x.shape[0], x.shape[-1], dtype=torch.bool)
-    mean, cov, info = reps_step(x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=1.0, epsilon=epsilon)
+    mean, cov, info = reps_step(
+        x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=1.0, epsilon=epsilon
+    )
     kl = kl_divergence(mean, torch.linalg.cholesky(cov), qm, torch.linalg.cholesky(qc))
     assert torch.all(kl <= epsilon * (1 + 1e-5))
     assert_close(kl, info.kl_step)
@@ -78,14 +80,24 @@ def test_no_active_coordinates_gives_the_analytic_geometric_interpolation():
     x, qm, qc, dm, dc = _window_problem()
     reward = torch.zeros(x.shape[:2], dtype=DT)
     active = torch.zeros(x.shape[0], x.shape[-1], dtype=torch.bool)
-    mean, cov, info = reps_step(x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=1.0, epsilon=1e6)
+    mean, cov, info = reps_step(
+        x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=1.0, epsilon=1e6
+    )
     # huge bound: eta* = 0, a = 1, the step lands exactly on d
     assert torch.all(info.eta == 0)
     assert_close(mean, dm, rtol=1e-8, atol=1e-8)
     assert_close(cov, dc, rtol=1e-8, atol=1e-8)
     # with a binding bound the result is g_a: precision and precision-mean interpolate
     mean2, cov2, info2 = reps_step(
-        x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=1.0, epsilon=0.2, kl_guard=False
+        x,
+        reward,
+        active,
+        qm,
+        qc,
+        DemoTarget.from_moments(dm, dc),
+        B=1.0,
+        epsilon=0.2,
+        kl_guard=False,
     )
     assert torch.all(info2.eta > 0)
     a = (1.0 / (1.0 + info2.eta))[:, None, None]
@@ -101,7 +113,15 @@ def test_all_active_reduces_to_shrunk_weighted_ml():
     reward = -x[..., 0].square()
     active = torch.ones(x.shape[0], x.shape[-1], dtype=torch.bool)
     mean, cov, info = reps_step(
-        x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=0.0, epsilon=0.3, kl_guard=False
+        x,
+        reward,
+        active,
+        qm,
+        qc,
+        DemoTarget.from_moments(dm, dc),
+        B=0.0,
+        epsilon=0.3,
+        kl_guard=False,
     )
     # B = 0: plain REPS, weights exp(R / eta); the fit is the weighted ML fit (3.21-3.22)
     w = torch.softmax(reward / info.eta[:, None], -1)
@@ -121,6 +141,8 @@ def test_float32_step_is_finite():
     x, qm, qc, dm, dc = (t.float() for t in _window_problem())
     reward = -x.square().sum(-1)
     active = torch.ones(x.shape[0], x.shape[-1], dtype=torch.bool)
-    mean, cov, info = reps_step(x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=1.0, epsilon=0.5)
+    mean, cov, info = reps_step(
+        x, reward, active, qm, qc, DemoTarget.from_moments(dm, dc), B=1.0, epsilon=0.5
+    )
     assert mean.dtype == torch.float32 and torch.isfinite(mean).all() and torch.isfinite(cov).all()
     assert math.isfinite(float(info.eta.max()))

@@ -14,8 +14,15 @@ DT = torch.float64
 
 
 @pytest.mark.parametrize(
-    "size,T,expected", [(11, 41, 11), ("11", 41, 11), ("3/15", 15, 3), ("11/41", 41, 11),
-                        (0.2, 15, 3), ("41", 41, 41)]
+    "size,T,expected",
+    [
+        (11, 41, 11),
+        ("11", 41, 11),
+        ("3/15", 15, 3),
+        ("11/41", 41, 11),
+        (0.2, 15, 3),
+        ("41", 41, 41),
+    ],
 )
 def test_parse_window_size(size, T, expected):
     assert parse_window_size(size, T) == expected
@@ -66,7 +73,9 @@ def test_chain_merge_keeps_window_marginals_of_any_gaussian():
     g = torch.Generator().manual_seed(1)
     m = 16
     a = torch.randn(m, m, generator=g, dtype=DT)
-    p = TrajectoryGaussian(torch.randn(8, 2, generator=g, dtype=DT), a @ a.T + torch.eye(m, dtype=DT))
+    p = TrajectoryGaussian(
+        torch.randn(8, 2, generator=g, dtype=DT), a @ a.T + torch.eye(m, dtype=DT)
+    )
     w = Windows.build(8, 3)
     pw = p.windows(w.starts, 3)
     merged, _ = chain_merge(pw.flat_mean, pw.covariance, w, 2)
@@ -90,7 +99,9 @@ def test_average_merge_reproduces_a_banded_gaussian_and_repairs_others():
     # covariance banded within the window length: eq. 3.25 reproduces it exactly
     T, D, S = 8, 1, 3
     idx = torch.arange(T)
-    cov = torch.where((idx[:, None] - idx[None]).abs() < S, 0.3, 0.0).to(DT) + torch.eye(T, dtype=DT)
+    cov = torch.where((idx[:, None] - idx[None]).abs() < S, 0.3, 0.0).to(DT) + torch.eye(
+        T, dtype=DT
+    )
     p = TrajectoryGaussian(torch.randn(T, D, dtype=DT), cov)
     w = Windows.build(T, S)
     pw = p.windows(w.starts, S)
@@ -110,8 +121,15 @@ def test_blend_merge_reproduces_a_smooth_gaussian_statistically():
     p = markov_gaussian(T=8, D=1, order=2, seed=3)
     w = Windows.build(8, 4)
     pw = p.windows(w.starts, 4)
-    merged, info = blend_merge(pw.flat_mean, pw.covariance, w, 1, samples=1500,
-                               generator=torch.Generator().manual_seed(0), mismatch=1e9)
+    merged, info = blend_merge(
+        pw.flat_mean,
+        pw.covariance,
+        w,
+        1,
+        samples=1500,
+        generator=torch.Generator().manual_seed(0),
+        mismatch=1e9,
+    )
     assert info.kept_fraction == 1.0
     sd = p.variance.sqrt().reshape(-1)
     assert_close(merged.mean.reshape(-1), p.mean.reshape(-1), atol=float(0.1 * sd.max()), rtol=0)
@@ -123,7 +141,9 @@ def test_blend_merge_reproduces_a_smooth_gaussian_statistically():
 def test_merge_dispatch_rejects_unknown_kind():
     w = Windows.build(4, 2)
     with pytest.raises(UserInputError):
-        merge_windows("bogus", torch.zeros(3, 2, dtype=DT), torch.eye(2, dtype=DT).expand(3, 2, 2), w, 1)
+        merge_windows(
+            "bogus", torch.zeros(3, 2, dtype=DT), torch.eye(2, dtype=DT).expand(3, 2, 2), w, 1
+        )
 
 
 def test_segments_and_encounters():

@@ -106,7 +106,9 @@ class TrajectoryGaussian:
         diff = x.reshape(*x.shape[:-2], m) - self.flat_mean[..., None, :]
         z = torch.linalg.solve_triangular(self.scale_tril, diff.mT, upper=False).mT
         half_logdet = torch.log(self.scale_tril.diagonal(dim1=-2, dim2=-1)).sum(-1)
-        return -0.5 * z.square().sum(-1) - (half_logdet + 0.5 * m * math.log(2 * math.pi))[..., None]
+        return (
+            -0.5 * z.square().sum(-1) - (half_logdet + 0.5 * m * math.log(2 * math.pi))[..., None]
+        )
 
     # -------------------------------------------------------------- divergence
     def kl(self, other: TrajectoryGaussian) -> Tensor:

@@ -95,4 +95,6 @@ def masked_log_prob(x: Tensor, mean: Tensor, cov: Tensor, mask: Tensor) -> Tenso
     z = torch.linalg.solve_triangular(chol, diff.mT, upper=False).mT
     logdet = 2.0 * torch.log(chol.diagonal(dim1=-2, dim2=-1)).sum(-1)
     k = m.sum(-1)
-    return -0.5 * (z.square().sum(-1) + (logdet + k * torch.log(x.new_tensor(2 * torch.pi)))[..., None])
+    return -0.5 * (
+        z.square().sum(-1) + (logdet + k * torch.log(x.new_tensor(2 * torch.pi)))[..., None]
+    )

@@ -46,7 +46,7 @@ def active_segments(active_t: Tensor) -> list[tuple[int, int]]:
     edges = torch.diff(torch.cat([a.new_zeros(1), a, a.new_zeros(1)]))
     starts = torch.nonzero(edges == 1).reshape(-1).tolist()
     ends = torch.nonzero(edges == -1).reshape(-1).tolist()
-    return list(zip(starts, ends))
+    return list(zip(starts, ends, strict=True))
 
 
 def encounters(active_t: Tensor, window_size: int) -> list[tuple[int, int]]:

@@ -72,7 +72,9 @@ def _scatter_vec(vecs: Tensor, idx: Tensor, M: int) -> Tensor:  # noqa: N803
     return vecs.new_zeros(M).index_put_((idx.to(vecs.device),), vecs, accumulate=True)
 
 
-def chain_merge(mean: Tensor, cov: Tensor, windows: Windows, D: int) -> tuple[TrajectoryGaussian, MergeInfo]:  # noqa: N803
+def chain_merge(
+    mean: Tensor, cov: Tensor, windows: Windows, D: int
+) -> tuple[TrajectoryGaussian, MergeInfo]:  # noqa: N803
     """Gauss-Markov chain of the windows (see module docstring)."""
     M = windows.T * D  # noqa: N806
     idx = _flat_index(windows, D)
@@ -89,7 +91,9 @@ def chain_merge(mean: Tensor, cov: Tensor, windows: Windows, D: int) -> tuple[Tr
     return TrajectoryGaussian.from_flat(mean_g, cov_g, D), MergeInfo("chain")
 
 
-def average_merge(mean: Tensor, cov: Tensor, windows: Windows, D: int) -> tuple[TrajectoryGaussian, MergeInfo]:  # noqa: N803
+def average_merge(
+    mean: Tensor, cov: Tensor, windows: Windows, D: int
+) -> tuple[TrajectoryGaussian, MergeInfo]:  # noqa: N803
     """Seed eq. 3.25, repaired to the nearest positive definite matrix where needed."""
     M = windows.T * D  # noqa: N806
     idx = _flat_index(windows, D)
@@ -139,7 +143,9 @@ def blend_merge(
         alpha = 1.0 / (overlap + 1)
         ramp = alpha * torch.arange(1, overlap + 1, dtype=mean.dtype, device=mean.device)
         x1, x2 = merged[rows_t], nxt[cols_t]
-        blended = (1 - ramp)[None, :, None] * x1[:, -overlap:] + ramp[None, :, None] * x2[:, :overlap]
+        blended = (1 - ramp)[None, :, None] * x1[:, -overlap:] + ramp[None, :, None] * x2[
+            :, :overlap
+        ]
         merged = torch.cat([x1[:, :-overlap], blended, x2[:, overlap:]], 1)
         end = start + S
     n_kept = merged.shape[0]
@@ -180,4 +186,3 @@ def merge_windows(
     if kind == "blend":
         return blend_merge(mean, cov, windows, D, samples, generator, mismatch)
     raise UserInputError(f"merge.kind={kind!r} is unknown; choose one of {list(MERGES)}")
-

@@ -119,7 +119,9 @@ class OptimizationResult:
         return self.status == "converged"
 
 
-def validate(config: OptimizerConfig, window: WindowConfig, merge: MergeConfig, T: int, D: int) -> Windows:  # noqa: N803
+def validate(
+    config: OptimizerConfig, window: WindowConfig, merge: MergeConfig, T: int, D: int
+) -> Windows:  # noqa: N803
     """Check every parameter against the problem; return the window layout."""
     if not (isinstance(config.B, (int, float)) and math.isfinite(config.B) and config.B >= 0):
         raise UserInputError(f"optimizer.B={config.B} must be a finite number >= 0")
@@ -182,8 +184,17 @@ def optimize(
     q_global = q0
     q_w = q0.windows(windows.starts.to(demos.mean.device), S)
     eta = None
-    hist: dict[str, list[float]] = {k: [] for k in (
-        "reward/mean", "kl/demos", "reps/eta", "reps/ess", "reps/kl_step", "reps/step_fraction")}
+    hist: dict[str, list[float]] = {
+        k: []
+        for k in (
+            "reward/mean",
+            "kl/demos",
+            "reps/eta",
+            "reps/ess",
+            "reps/kl_step",
+            "reps/step_fraction",
+        )
+    }
     status = "max_iterations"
     it = 0
     bar = tqdm(range(config.iterations), disable=not progress, desc="REPS", leave=False)
@@ -211,8 +222,17 @@ def optimize(
             total_reward = reward.mean(1).sum() * T / (W * S)  # window sums, rescaled
         active = active.repeat_interleave(D, dim=-1)  # (W, m)
         new_mean, new_cov, info = reps_step(
-            xw, reward, active, q_w.flat_mean, q_w.covariance, target,
-            config.B, config.epsilon, eta, couple, window.coupled,
+            xw,
+            reward,
+            active,
+            q_w.flat_mean,
+            q_w.covariance,
+            target,
+            config.B,
+            config.epsilon,
+            eta,
+            couple,
+            window.coupled,
         )
         eta = info.eta
         if window.coupled:
@@ -233,7 +253,9 @@ def optimize(
         for k, v in stats.items():
             hist[k].append(v)
         if not all(math.isfinite(v) for v in stats.values()):
-            raise FloatingPointError(f"non-finite optimisation statistics at iteration {it}: {stats}")
+            raise FloatingPointError(
+                f"non-finite optimisation statistics at iteration {it}: {stats}"
+            )
         if callback is not None:
             callback(it, stats, x)
         if progress:
@@ -244,7 +266,13 @@ def optimize(
     bar.close()
 
     final, merge_info = merge_windows(
-        merge.kind, q_w.flat_mean, q_w.covariance, windows, D, generator, merge.samples,
+        merge.kind,
+        q_w.flat_mean,
+        q_w.covariance,
+        windows,
+        D,
+        generator,
+        merge.samples,
         merge.mismatch,
     )
     return OptimizationResult(
@@ -264,7 +292,9 @@ def optimize(
 
 def _check_reward(r: Tensor, shape: tuple[int, int]) -> None:
     if tuple(r.shape) != shape:
-        raise ValueError(f"reward_fn must return per-step rewards of shape {shape}, got {tuple(r.shape)}")
+        raise ValueError(
+            f"reward_fn must return per-step rewards of shape {shape}, got {tuple(r.shape)}"
+        )
     if not bool(torch.isfinite(r).all()):
         raise FloatingPointError("reward_fn returned NaN or inf")
 

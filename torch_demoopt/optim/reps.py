@@ -4,7 +4,8 @@ Problem (3.3), per window: maximise E_p[R] - B KL(p || d) subject to KL(p || q) 
 Its solution (3.7) is p(x) ∝ exp(R(x) / (B + eta)) d(x)^a q(x)^(1 - a), a = B / (B + eta),
 with eta the minimiser of the sample dual (3.17)
 
-    D(eta) = eta eps + (B + eta) log (1/N) sum_i exp(f_i / (B + eta)),  f_i = R_i + B (log d - log q)(x_i)
+    D(eta) = eta eps + (B + eta) log (1/N) sum_i exp(f_i / (B + eta)),
+    f_i = R_i + B (log d - log q)(x_i),
 
 and the per-sample weights (3.23) w_i ∝ exp(f_i / (B + eta)).
 
@@ -177,7 +178,9 @@ def _log_density(x: Tensor, mean: Tensor, chol: Tensor) -> Tensor:
     """(W, N, m) points, (W, m) mean, (W, m, m) Cholesky factor -> (W, N) log-density."""
     z = torch.linalg.solve_triangular(chol, (x - mean[:, None, :]).mT, upper=False)
     half_logdet = torch.log(chol.diagonal(dim1=-2, dim2=-1)).sum(-1)
-    return -0.5 * z.square().sum(-2) - half_logdet[:, None] - 0.5 * x.shape[-1] * math.log(2 * math.pi)
+    return (
+        -0.5 * z.square().sum(-2) - half_logdet[:, None] - 0.5 * x.shape[-1] * math.log(2 * math.pi)
+    )
 
 
 def reps_step(
@@ -267,7 +270,8 @@ def _kl_guard(
     chol_p, info = torch.linalg.cholesky_ex(p_cov)
     ok = info == 0
     kl = torch.where(
-        ok, kl_divergence(p_mean, torch.where(ok[:, None, None], chol_p, chol_q), q_mean, chol_q),
+        ok,
+        kl_divergence(p_mean, torch.where(ok[:, None, None], chol_p, chol_q), q_mean, chol_q),
         torch.full_like(p_mean[:, 0], math.inf),
     )
     over = kl > epsilon * (1 + 1e-6)
@@ -280,8 +284,11 @@ def _kl_guard(
     diff = p_mean - q_mean  # (W, m)
     tt = t[..., None, None]
     means = q_mean[:, None] + t[..., None] * diff[:, None]
-    covs = ((1 - tt) * q_cov[:, None] + tt * p_cov[:, None]
-            + (tt * (1 - tt)) * diff[:, None, :, None] * diff[:, None, None, :])
+    covs = (
+        (1 - tt) * q_cov[:, None]
+        + tt * p_cov[:, None]
+        + (tt * (1 - tt)) * diff[:, None, :, None] * diff[:, None, None, :]
+    )
     chol_c, info_c = torch.linalg.cholesky_ex(covs)
     good = info_c == 0
     chol_c = torch.where(good[..., None, None], chol_c, chol_q[:, None])

@@ -91,4 +91,3 @@ class Windows:
     def coverage(self) -> Tensor:
         """(T,) number of windows containing each step."""
         return torch.bincount(self.steps().reshape(-1), minlength=self.T)
-
