@@ -1,0 +1,413 @@
+"""Our method against STOMP on the standard letter scene (seed sections 3.2.1, 3.3.1).
+
+The thesis claims (Figs. 3.9, 3.15) that the proposed method stays closer to the demos than
+STOMP and is smoother than STOMP with uncorrelated noise. This script measures both.
+
+Scene: LASA heee resampled to T = 41 (`load_lasa("heee", 41)`), d =
+`fit_trajectory_gaussian` (default "smooth" regularisation); one circle of radius 3 [mm]
+centred on the demo mean at t = 15; safety radius 1 [mm]; `ObstacleReward` weight 100 on the
+scene's *analytic* SDF. Both methods get the same reward callable.
+
+Methods, 10 seeds each (seed s: optimiser generator s, metric samples generator 1000 + s):
+
+* **ours**: `optimize()` with the dataclass defaults (B = 1, window 11, coupled, chain
+  merge, 200 samples, 100 iterations). Reported for the merged distribution's mean
+  trajectory and for 1000 samples of it.
+* **STOMP** (`torch_demoopt.baselines.stomp`), defaults (20 rollouts, 100 iterations,
+  noise std = 1 demo std, h = 10, smoothness weight 1, demo mean as the start):
+  correlated noise (R^{-1}, the paper) and uncorrelated noise (the seed's Fig. 3.9 setting);
+  plus two ablations with smoothness weight 0 (no control cost): correlated, and
+  uncorrelated (nothing at all asks for smoothness, the strictest reading of Fig. 3.9), and
+  uncorrelated noise with STOMP's smoothing projection M of the update kept.
+
+Metrics (mean +- standard deviation over the seeds):
+
+* collision-free: ours, the fraction of 1000 samples whose every point has SDF > 0 (and,
+  separately, whether the mean trajectory is collision-free); STOMP, 0/1 per run.
+* max deviation: max_t ||x_t - mu_d(t)|| [mm] of the (mean) trajectory.
+* demo log-likelihood: log d(x) [nats] of the (mean) trajectory (`TrajectoryGaussian.log_prob`);
+  for ours also the average over the 1000 samples. For reference the demo mean scores 66.0 and
+  the 7 demos 63.2 on average.
+* jerk: mean squared third difference along time [mm^2 / step^6] of the (mean) trajectory;
+  for ours also over the 1000 samples. For reference: demo mean 0.061, the demos 0.21.
+* variance kept (ours only): mean over DoFs and steps of var_q(t) / var_d(t), over all steps
+  and over the steps more than 6 steps away from every step whose demo mean is within the
+  safety radius of the obstacle (the 2 x 3 reference set of benchmarks/letters.md).
+* time: seconds of the optimisation call.
+
+Run: ``OMP_NUM_THREADS=1 .venv/bin/python benchmarks/compare_stomp.py`` from the repo root
+(~1 minute). Writes benchmarks/compare_stomp.md and benchmarks/compare_stomp.json.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+
+from torch_demoopt.baselines import StompConfig, stomp, trajectory_metrics
+from torch_demoopt.costs import ObstacleReward, collision_free
+from torch_demoopt.demos import load_lasa
+from torch_demoopt.distributions.fit import fit_trajectory_gaussian
+from torch_demoopt.optim.optimize import MergeConfig, OptimizerConfig, WindowConfig, optimize
+from torch_demoopt.scene import Circle, Scene
+
+HERE = Path(__file__).resolve().parent
+SHAPE, T_POINTS, OBSTACLE_STEP = "heee", 41, 15
+OBSTACLE_RADIUS, SAFETY_RADIUS, OBSTACLE_WEIGHT = 3.0, 1.0, 100.0
+SEEDS = tuple(range(10))
+N_SAMPLES = 1000
+REFERENCE_GAP = 6  # "far" = more than 2 x 3 steps from the near steps
+
+STOMP_VARIANTS = {
+    "STOMP correlated": StompConfig(),
+    "STOMP uncorrelated": StompConfig(noise="uncorrelated"),
+    "STOMP correlated, w=0": StompConfig(smoothness_weight=0.0),
+    "STOMP uncorrelated, w=0": StompConfig(noise="uncorrelated", smoothness_weight=0.0),
+    "STOMP uncorrelated + M": StompConfig(noise="uncorrelated", smooth_update=True),
+    # the closest-to-the-demos STOMP of a small hand sweep (noise 0.25-1, decay, w 0-1)
+    "STOMP correlated, w=0, noise 0.25": StompConfig(smoothness_weight=0.0, noise_std=0.25),
+    "STOMP uncorrelated, noise 0.3": StompConfig(noise="uncorrelated", noise_std=0.3),
+}
+
+
+def jerk(x: torch.Tensor) -> float:
+    """(N, T, D) -> mean squared third difference over samples, steps and DoFs."""
+    j = x[:, 3:] - 3 * x[:, 2:-1] + 3 * x[:, 1:-2] - x[:, :-3]
+    return float(j.square().mean())
+
+
+def build_scene() -> dict:
+    positions = load_lasa(SHAPE, T_POINTS).positions  # (7, 41, 2) [mm]
+    demos = fit_trajectory_gaussian(positions)
+    center = demos.mean[OBSTACLE_STEP]
+    scene = Scene([Circle(tuple(center.tolist()), OBSTACLE_RADIUS)], 2, SAFETY_RADIUS)
+    sdf = scene.analytic_sdf
+    reward = ObstacleReward(sdf, SAFETY_RADIUS, OBSTACLE_WEIGHT)
+    near = sdf(demos.mean) <= SAFETY_RADIUS  # (T,)
+    t = torch.arange(T_POINTS)
+    gap = (t[:, None] - t[near][None, :]).abs().amin(-1)
+    return {
+        "positions": positions,
+        "demos": demos,
+        "center": center,
+        "sdf": sdf,
+        "reward": reward,
+        "far": gap > REFERENCE_GAP,
+    }
+
+
+def run_ours(sc: dict, seed: int) -> dict:
+    demos, sdf = sc["demos"], sc["sdf"]
+    res = optimize(
+        demos,
+        sc["reward"],
+        OptimizerConfig(),
+        WindowConfig(),
+        MergeConfig(),
+        torch.Generator().manual_seed(seed),
+    )
+    q = res.final
+    m = trajectory_metrics(q.mean, demos, sdf)
+    with torch.no_grad():
+        x = q.sample(N_SAMPLES, torch.Generator().manual_seed(1000 + seed))  # (n, T, D)
+        ratio = q.variance / demos.variance  # (T, D)
+        return {
+            "collision_free": float(collision_free(x, sdf).double().mean()),
+            "mean_collision_free": m["collision_free"],
+            "max_deviation": m["max_deviation"],
+            "demo_log_likelihood": m["demo_log_likelihood"],
+            "samples_demo_log_likelihood": float(demos.log_prob(x).mean()),
+            "jerk": m["jerk"],
+            "samples_jerk": jerk(x),
+            "variance_kept_all": float(ratio.mean()),
+            "variance_kept_far": float(ratio[sc["far"]].mean()),
+            "seconds": res.seconds,
+            "iterations": res.iterations,
+        }
+
+
+def run_stomp(sc: dict, config: StompConfig, seed: int) -> dict:
+    res = stomp(sc["demos"], sc["reward"], config, torch.Generator().manual_seed(seed))
+    m = res.metrics(sc["demos"], sc["sdf"])
+    m["final_cost"] = float(res.history["cost/total"][-1])
+    return m
+
+
+def summarise(runs: list[dict]) -> dict:
+    out = {}
+    for key in runs[0]:
+        vals = [r[key] for r in runs]
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+            out[key] = {
+                "mean": statistics.fmean(vals),
+                "std": statistics.stdev(vals) if len(vals) > 1 else 0.0,
+                "min": min(vals),
+                "max": max(vals),
+            }
+    return out
+
+
+def fmt(stat: dict | None, digits: int = 3) -> str:
+    if stat is None:
+        return "—"
+    m, s = stat["mean"], stat["std"]
+
+    def one(v):
+        if v != 0 and (abs(v) >= 1e4 or abs(v) < 1e-3):
+            return f"{v:.{digits}g}"
+        return f"{v:.{digits}f}" if abs(v) < 100 else f"{v:.1f}"
+
+    return f"{one(m)} ± {one(s)}"
+
+
+COLUMNS = [
+    ("collision_free", "collision-free"),
+    ("max_deviation", "max dev [mm]"),
+    ("demo_log_likelihood", "demo log-lik [nats]"),
+    ("jerk", "jerk [mm²/step⁶]"),
+    ("variance_kept_all", "var kept (all)"),
+    ("variance_kept_far", "var kept (far)"),
+    ("seconds", "time [s]"),
+]
+
+
+def table(summary: dict[str, dict]) -> str:
+    head = "| method | " + " | ".join(h for _, h in COLUMNS) + " |"
+    sep = "|---|" + "|".join("---" for _ in COLUMNS) + "|"
+    rows = []
+    for name, s in summary.items():
+        rows.append(f"| {name} | " + " | ".join(fmt(s.get(k)) for k, _ in COLUMNS) + " |")
+    return "\n".join([head, sep, *rows])
+
+
+def source_fingerprint() -> dict:
+    root = HERE.parent
+    digest = hashlib.sha256()
+    for f in sorted((root / "torch_demoopt").rglob("*.py")):
+        digest.update(f.relative_to(root).as_posix().encode())
+        digest.update(f.read_bytes())
+    out = {
+        "sources_sha256": digest.hexdigest()[:16],
+        "run_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    try:
+        git = ["git", "-C", str(root)]
+        out["git_head"] = subprocess.run(
+            [*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        status = subprocess.run(
+            [*git, "status", "--porcelain", "--", "torch_demoopt"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+        out["dirty_library_files"] = [line[3:] for line in status.splitlines()]
+    except (OSError, subprocess.CalledProcessError):
+        pass
+    return out
+
+
+def verdict(summary: dict[str, dict]) -> list[str]:
+    """Plain statements on the thesis' two claims, from the numbers."""
+    ours = summary["ours (mean trajectory)"]
+    samples = summary["ours (1000 samples)"]
+    lines, closer_to, smoother_than = [], [], []
+    for name in STOMP_VARIANTS:
+        st = summary[name]
+        closer = (
+            ours["max_deviation"]["mean"] < st["max_deviation"]["mean"]
+            and ours["demo_log_likelihood"]["mean"] > st["demo_log_likelihood"]["mean"]
+        )
+        smoother = ours["jerk"]["mean"] < st["jerk"]["mean"]
+        (closer_to if closer else []).append(name)
+        (smoother_than if smoother else []).append(name)
+        lines.append(
+            f"- vs {name} (collision-free {st['collision_free']['mean']:.2f}): ours closer to "
+            f"the demos (smaller max deviation *and* higher demo log-likelihood of the mean "
+            f"trajectory): {'yes' if closer else 'no'} "
+            f"({ours['max_deviation']['mean']:.2f} vs {st['max_deviation']['mean']:.2f} mm, "
+            f"{ours['demo_log_likelihood']['mean']:.4g} vs "
+            f"{st['demo_log_likelihood']['mean']:.4g} nats); smoother (jerk): mean trajectory "
+            f"{'yes' if smoother else 'no'} "
+            f"({ours['jerk']['mean']:.3g} vs {st['jerk']['mean']:.3g}), samples "
+            f"{'yes' if samples['jerk']['mean'] < st['jerk']['mean'] else 'no'} "
+            f"({samples['jerk']['mean']:.3g})."
+        )
+    unc = [n for n in STOMP_VARIANTS if "uncorrelated" in n and "+ M" not in n]
+    both = all(n in closer_to and n in smoother_than for n in unc)
+    lines += [
+        "",
+        f"Summary: ours is closer to the demos than {len(closer_to)} of {len(STOMP_VARIANTS)} "
+        f"STOMP variants ({'; '.join(closer_to) or 'none'}); not closer than "
+        f"{'; '.join(n for n in STOMP_VARIANTS if n not in closer_to) or 'none'}. "
+        f"Ours' mean trajectory is smoother than "
+        f"{'; '.join(smoother_than) or 'none'}. Against STOMP with uncorrelated noise "
+        f"(no smoothing projection: {'; '.join(unc)}) both claims "
+        f"{'hold' if both else 'do NOT all hold'}.",
+    ]
+    return lines
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    t_start = time.perf_counter()
+    sc = build_scene()
+    demos = sc["demos"]
+    runs: dict[str, list[dict]] = {"ours": []}
+    for seed in SEEDS:
+        runs["ours"].append(run_ours(sc, seed))
+        print(
+            f"ours seed {seed}: {runs['ours'][-1]['collision_free']:.3f} collision-free, "
+            f"{runs['ours'][-1]['seconds']:.2f} s",
+            flush=True,
+        )
+    for name, cfg in STOMP_VARIANTS.items():
+        runs[name] = [run_stomp(sc, cfg, seed) for seed in SEEDS]
+        print(f"{name}: done", flush=True)
+
+    s_ours = summarise(runs["ours"])
+    mean_row = {
+        k: s_ours[k]
+        for k in (
+            "max_deviation",
+            "demo_log_likelihood",
+            "jerk",
+            "variance_kept_all",
+            "variance_kept_far",
+            "seconds",
+        )
+    }
+    mean_row["collision_free"] = s_ours["mean_collision_free"]
+    sample_row = {
+        "collision_free": s_ours["collision_free"],
+        "demo_log_likelihood": s_ours["samples_demo_log_likelihood"],
+        "jerk": s_ours["samples_jerk"],
+        "variance_kept_all": s_ours["variance_kept_all"],
+        "variance_kept_far": s_ours["variance_kept_far"],
+        "seconds": s_ours["seconds"],
+    }
+    summary = {"ours (mean trajectory)": mean_row, "ours (1000 samples)": sample_row}
+    for name in STOMP_VARIANTS:
+        summary[name] = summarise(runs[name])
+
+    ref_mean = trajectory_metrics(demos.mean, demos, sc["sdf"])
+    refs = {
+        "demo mean": ref_mean,
+        "demos (average over the 7)": {
+            "demo_log_likelihood": float(demos.log_prob(sc["positions"]).mean()),
+            "jerk": jerk(sc["positions"]),
+            "max_deviation": float((sc["positions"] - demos.mean).norm(dim=-1).amax(-1).mean()),
+        },
+    }
+
+    tbl = table(summary)
+    lines = verdict(summary)
+    elapsed = time.perf_counter() - t_start
+    md = [
+        "# Ours vs STOMP (benchmarks/compare_stomp.py)",
+        "",
+        f"LASA {SHAPE}, T = {T_POINTS}, circle r = {OBSTACLE_RADIUS:g} mm on the demo mean at "
+        f"t = {OBSTACLE_STEP} ({sc['center'][0]:.2f}, {sc['center'][1]:.2f}), safety radius "
+        f"{SAFETY_RADIUS:g} mm, ObstacleReward weight {OBSTACLE_WEIGHT:g}, analytic SDF. "
+        f"{len(SEEDS)} seeds; mean ± std over seeds. Ours: `optimize()` defaults; "
+        "collision-free of the mean row = 0/1 per seed, of the samples row = fraction of "
+        f"{N_SAMPLES} samples. STOMP: `StompConfig()` defaults unless named; collision-free = "
+        "0/1 per run. 'w=0': no control cost; '+ M': uncorrelated noise but the update "
+        "smoothed by STOMP's M. var kept (far): steps more than 6 steps from the steps "
+        "whose demo mean is within the safety radius.",
+        "",
+        tbl,
+        "",
+        "References: demo mean — log-lik {:.1f} nats, jerk {:.3f}, collides (it is the "
+        "obstacle's centre at t = 15); the 7 demos — log-lik {:.1f} nats, jerk {:.3f}, "
+        "max deviation from the mean {:.2f} mm.".format(
+            ref_mean["demo_log_likelihood"],
+            ref_mean["jerk"],
+            refs["demos (average over the 7)"]["demo_log_likelihood"],
+            refs["demos (average over the 7)"]["jerk"],
+            refs["demos (average over the 7)"]["max_deviation"],
+        ),
+        "",
+        "## Reading the table",
+        "",
+        "- STOMP returns one trajectory; ours a distribution. Deviation, log-likelihood and "
+        "jerk of ours are given for its mean trajectory (comparable with STOMP's single "
+        "trajectory) and, where defined, for its samples.",
+        "- STOMP's control cost 1/2 theta^T R theta pulls towards the minimum-acceleration "
+        "trajectory, i.e. it straightens the letter; because the rollout costs are normalised "
+        "by (max - min) before exponentiation, even a small control cost keeps driving "
+        "full-size updates once the obstacle is cleared. The 'w=0' rows remove it.",
+        "- With uncorrelated noise and no smoothing projection the update is a weighted mean "
+        "of white noise, so every iteration adds roughness; '+ M' smooths it with STOMP's "
+        "projection but then clears the obstacle in only some seeds within 100 iterations.",
+        "",
+        "## The thesis' claims, checked",
+        "",
+        *lines,
+        "",
+        f"Total runtime {elapsed:.0f} s on {platform.processor() or 'this CPU'} "
+        f"({torch.get_num_threads()} torch thread).",
+        "",
+    ]
+    (HERE / "compare_stomp.md").write_text("\n".join(md))
+    out = {
+        "scene": {
+            "shape": SHAPE,
+            "T": T_POINTS,
+            "obstacle_step": OBSTACLE_STEP,
+            "center": sc["center"].tolist(),
+            "radius": OBSTACLE_RADIUS,
+            "safety_radius": SAFETY_RADIUS,
+            "weight": OBSTACLE_WEIGHT,
+            "sdf": "analytic",
+        },
+        "seeds": list(SEEDS),
+        "configs": {
+            "ours": {
+                "optimizer": asdict(OptimizerConfig()),
+                "window": asdict(WindowConfig()),
+                "merge": asdict(MergeConfig()),
+            },
+            **{k: asdict(v) for k, v in STOMP_VARIANTS.items()},
+        },
+        "summary": summary,
+        "references": refs,
+        "runs": runs,
+        "verdict": lines,
+        "seconds_total": elapsed,
+        "machine": {
+            "python": sys.version.split()[0],
+            "torch": torch.__version__,
+            "platform": platform.platform(),
+            "torch_threads": torch.get_num_threads(),
+        },
+        "source": source_fingerprint(),
+    }
+    (HERE / "compare_stomp.json").write_text(
+        json.dumps(out, indent=1, allow_nan=False, default=_json_default)
+    )
+    print()
+    print(tbl)
+    print()
+    print("\n".join(lines))
+    print(f"\nwrote {HERE / 'compare_stomp.md'} and .json in {elapsed:.0f} s")
+
+
+def _json_default(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    raise TypeError(f"not JSON serialisable: {v!r}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,29 @@
+"""Baselines the seed compares against: STOMP (sections 3.2.1 and 3.3.1, Figs. 3.9, 3.15)."""
+
+from torch_demoopt.baselines.stomp import (
+    StompConfig,
+    StompResult,
+    cost_to_go_probabilities,
+    finite_difference_matrix,
+    noise_covariance,
+    precision_matrix,
+    sample_noise,
+    smoothing_matrix,
+    step_costs,
+    stomp,
+    trajectory_metrics,
+)
+
+__all__ = [
+    "StompConfig",
+    "StompResult",
+    "cost_to_go_probabilities",
+    "finite_difference_matrix",
+    "noise_covariance",
+    "precision_matrix",
+    "sample_noise",
+    "smoothing_matrix",
+    "step_costs",
+    "stomp",
+    "trajectory_metrics",
+]
