@@ -59,7 +59,7 @@ from torch_demoopt.distributions.linalg import (
     symmetrize,
 )
 
-_GUARD_STEPS = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125, 0.0)
+_GUARD_MIN_FRACTION = 1.0 / 32  # below this the guard takes no step at all
 
 
 def reps_dual(eta: Tensor, f: Tensor, B: float, epsilon: float) -> Tensor:  # noqa: N803
@@ -266,41 +266,30 @@ def _kl_guard(
     epsilon: float,
     shared: bool = False,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """Shorten steps whose KL(p || q) exceeds epsilon (moment interpolation towards q)."""
-    chol_p, info = torch.linalg.cholesky_ex(p_cov)
-    ok = info == 0
-    kl = torch.where(
-        ok,
-        kl_divergence(p_mean, torch.where(ok[:, None, None], chol_p, chol_q), q_mean, chol_q),
-        torch.full_like(p_mean[:, 0], math.inf),
-    )
-    over = kl > epsilon * (1 + 1e-6)
-    frac = torch.ones_like(kl)
-    if not bool(over.any()):
-        return p_mean, p_cov, kl, frac
-    if shared:
-        over = torch.ones_like(over)
-    t = p_mean.new_tensor(_GUARD_STEPS).expand(len(kl), -1)  # (W, E)
+    """Shorten steps whose KL(p || q) exceeds epsilon (moment interpolation towards q).
+
+    The step p_t = (1 - t) q + t p in moments (mean, and covariance plus the spread of the
+    means, so p_t is always a valid Gaussian) is halved until KL(p_t || q) <= epsilon, at
+    most down to 1/32 and then to no step at all. `shared`: one t for all windows.
+    """
     diff = p_mean - q_mean  # (W, m)
-    tt = t[..., None, None]
-    means = q_mean[:, None] + t[..., None] * diff[:, None]
-    covs = (
-        (1 - tt) * q_cov[:, None]
-        + tt * p_cov[:, None]
-        + (tt * (1 - tt)) * diff[:, None, :, None] * diff[:, None, None, :]
-    )
-    chol_c, info_c = torch.linalg.cholesky_ex(covs)
-    good = info_c == 0
-    chol_c = torch.where(good[..., None, None], chol_c, chol_q[:, None])
-    kls = kl_divergence(means, chol_c, q_mean[:, None], chol_q[:, None])
-    fits = good & (kls <= epsilon * (1 + 1e-6))
-    fits[:, -1] = True  # t = 0 (no step) always fits
-    first = fits.float().argmax(-1)  # largest fitting t (candidates decrease)
-    if shared:
-        first = first.amax().expand_as(first)
-    rows = torch.arange(len(first), device=first.device)
-    sel_mean = torch.where(over[:, None], means[rows, first], p_mean)
-    sel_cov = torch.where(over[:, None, None], symmetrize(covs[rows, first]), p_cov)
-    sel_kl = torch.where(over, kls[rows, first], kl)
-    frac = torch.where(over, t[rows, first], frac)
-    return sel_mean, sel_cov, sel_kl, frac
+    limit = epsilon * (1 + 1e-6)
+    mean, cov = p_mean, p_cov
+    t = torch.ones_like(p_mean[:, 0])
+    while True:
+        chol, info = torch.linalg.cholesky_ex(cov)
+        ok = info == 0
+        kl = kl_divergence(mean, torch.where(ok[:, None, None], chol, chol_q), q_mean, chol_q)
+        kl = torch.where(ok, kl, torch.full_like(kl, math.inf))
+        over = kl > limit
+        if shared:
+            over = over.any().expand_as(over)
+        if not bool(over.any()):
+            break
+        t = torch.where(over, torch.where(t > _GUARD_MIN_FRACTION, 0.5 * t, 0.0), t)
+        tt = t[:, None, None]
+        mean = q_mean + t[:, None] * diff
+        cov = symmetrize(
+            (1 - tt) * q_cov + tt * p_cov + tt * (1 - tt) * diff[:, :, None] * diff[:, None, :]
+        )
+    return mean, cov, kl, t
