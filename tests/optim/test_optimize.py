@@ -148,3 +148,27 @@ def test_one_dimensional_demos_work():
         generator=torch.Generator().manual_seed(0),
     )
     assert res.final.mean.shape == (15, 1)
+
+
+def test_project_hook_keeps_every_rollout_feasible(demos_2d):
+    d = fit_trajectory_gaussian(demos_2d)
+    seen = []
+
+    def clip(x):
+        return x.clamp(max=4.0)
+
+    def reward(x):
+        seen.append(float(x.max()))
+        return zero_reward(x)
+
+    res = optimize(
+        d,
+        reward,
+        OptimizerConfig(iterations=5, samples=40),
+        WindowConfig(size="5"),
+        generator=torch.Generator().manual_seed(0),
+        project=clip,
+    )
+    assert max(seen) <= 4.0
+    assert float(d.mean.max()) > 4.0  # the clip really acts on this problem
+    assert res.iterations == 5

@@ -155,6 +155,7 @@ def optimize(
     init: TrajectoryGaussian | None = None,
     callback: Callback | None = None,
     progress: bool = False,
+    project: Callable[[Tensor], Tensor] | None = None,
 ) -> OptimizationResult:
     """Optimise a trajectory distribution to maximise reward while staying close to `demos`.
 
@@ -166,6 +167,10 @@ def optimize(
         init: starting policy; default: demo mean with diag(Sigma_D) + zeta (seed 3.1.3).
         callback: called after every iteration with (iteration, stats, samples).
         progress: show a progress bar.
+        project: maps sampled trajectories (..., T', D) onto the feasible set before they
+            are evaluated and used, e.g. clipping to joint limits (the seed's section 3.3.2,
+            as in STOMP: "the noisy rollouts are cut at the limits"); the weighted updates
+            are then convex combinations of feasible rollouts.
     """
     config = config or OptimizerConfig()
     window = window or WindowConfig()
@@ -201,6 +206,8 @@ def optimize(
     for it in bar:
         if window.coupled:
             x = q_global.sample(N, generator)  # (N, T, D)
+            if project is not None:
+                x = project(x)
             r = reward_fn(x)  # (N, T)
             _check_reward(r, (N, T))
             reward = windows.sum_over_windows(r)  # (W, N)
@@ -211,6 +218,8 @@ def optimize(
             couple = shared_weights(x, active_t, windows, q_global.mean, reward_fn)
         else:
             xw4 = q_w.sample(N, generator)  # (W, N, S, D)
+            if project is not None:
+                xw4 = project(xw4)
             r = reward_fn(xw4.reshape(W * N, S, D))
             _check_reward(r, (W * N, S))
             r = r.reshape(W, N, S)

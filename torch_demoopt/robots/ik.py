@@ -1,0 +1,418 @@
+"""Inverse kinematics of whole trajectories: task-space demos and results to joint space.
+
+Seed Sec. 3.3 (Figs. 3.13, 3.18, 3.19) and 4.3: demonstrations are recorded as
+end-effector positions and turned into joint trajectories by inverse kinematics, both
+before a joint-space optimisation and after a task-space one. The seed fixes the
+orientation and optimises x, y, z; here the orientation is free by default (position-only
+IK, 3 equations for D unknowns) and can be fixed with an ``orientation`` target.
+
+`KinematicChain`: damped least squares (Levenberg-Marquardt) on the geometric Jacobian,
+
+    dq = J^T (J J^T + lambda^2 I)^-1 e,    q <- clip(q + dq, lower, upper),
+
+with a per-target damping lambda that shrinks after a step that lowers the error and
+grows (step rejected) after one that does not; joints held at a limit whose step points
+outwards drop out of the step (their Jacobian column is zeroed) so the others can still
+move, and no joint moves more than `max_step` per iteration (a trust region, which keeps
+the first steps from a singular start from throwing joints against their limits). The
+error ``e`` is the position error [m], stacked with ``orientation_weight`` times the
+rotation vector of R_target R^T when an orientation is given. All K trajectories are
+solved as one batch, one time step after the other: t = 0 from the nominal configuration
+``q0``, every later step from the previous step's solution (warm start), which keeps the
+joint trajectories continuous and on one IK branch. A trajectory whose sweep gets stuck
+(a joint run into its limit) is re-solved as a whole from random starts; see `IKResult`.
+
+`Planar2Link`: the closed form `Planar2Link.ik` for the arm's elbow choice, targets outside
+the reachable annulus projected onto it (the residual then reports the distance), and q1
+unwrapped along time (adding 2 pi where that stays within the limits) for continuity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from torch_demoopt.errors import UserInputError
+from torch_demoopt.robots.chain import KinematicChain
+from torch_demoopt.robots.planar import Planar2Link
+
+__all__ = ["IKResult", "ik_trajectories", "nominal_configuration", "solve_ik"]
+
+
+@dataclass
+class IKResult:
+    """What `ik_trajectories` returns; unpacks as ``q, residual = result``.
+
+    q: (K, T, D) joint trajectories [rad], inside the joint limits.
+    residual: (K, T) end-effector position error |fk(q) - target| [m].
+    rotation_residual: (K, T) angle between reached and target orientation [rad], or
+        None without an orientation target.
+    iterations: (T,) DLS iterations used per time step (0 for the planar closed form).
+    restarted: (K,) bool, trajectories not solved from q0: the sweep from q0 got stuck
+        and they were re-solved from random starts. When only some are, all are re-solved
+        from the first point of a restarted one (one branch for all) if that succeeds;
+        otherwise the flagged ones may lie on another IK branch than the rest.
+    """
+
+    q: torch.Tensor
+    residual: torch.Tensor
+    rotation_residual: torch.Tensor | None = None
+    iterations: torch.Tensor | None = None
+    restarted: torch.Tensor | None = None
+
+    def __iter__(self):
+        return iter((self.q, self.residual))
+
+    @property
+    def max_residual(self) -> float:
+        """Largest position error over all points [m] (``ik_max_error``)."""
+        return float(self.residual.max()) if self.residual.numel() else 0.0
+
+    def worst(self) -> tuple[int, int, float]:
+        """(trajectory index k, time step t, residual [m]) of the largest position error."""
+        flat = int(self.residual.argmax())
+        k, t = divmod(flat, self.residual.shape[1])
+        return k, t, float(self.residual[k, t])
+
+
+def nominal_configuration(robot, dtype=torch.float64, device=None) -> torch.Tensor:
+    """(D,) middle of the joint limits [rad] (0 for unlimited joints): the default IK start."""
+    lo, hi = robot.limits
+    lo, hi = lo.to(dtype=dtype, device=device), hi.to(dtype=dtype, device=device)
+    finite = torch.isfinite(lo) & torch.isfinite(hi)
+    return torch.where(finite, (lo + hi) / 2, torch.zeros_like(lo))
+
+
+def _rotvec(R: torch.Tensor) -> torch.Tensor:
+    """(..., 3, 3) rotation matrices -> (..., 3) rotation vectors (axis * angle)."""
+    w = torch.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
+    )
+    s = 0.5 * w.norm(dim=-1)  # sin(angle)
+    c = 0.5 * (R.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0)  # cos(angle)
+    angle = torch.atan2(s, c)
+    # angle / sin(angle) -> 1 as angle -> 0; near pi the vector w vanishes and the
+    # direction is recovered from the symmetric part (rare for IK steps).
+    factor = torch.where(s > 1e-9, angle / s.clamp(min=1e-300), torch.ones_like(s))
+    out = 0.5 * factor.unsqueeze(-1) * w
+    near_pi = (s <= 1e-6) & (c < 0)
+    if bool(near_pi.any()):
+        B = 0.5 * (R + R.transpose(-1, -2)) + torch.eye(3, dtype=R.dtype, device=R.device)
+        col = B.diagonal(dim1=-2, dim2=-1).argmax(-1)
+        axis = torch.gather(B, -1, col[..., None, None].expand(*B.shape[:-1], 1)).squeeze(-1)
+        axis = axis / axis.norm(dim=-1, keepdim=True).clamp(min=1e-300)
+        out = torch.where(near_pi.unsqueeze(-1), math.pi * axis, out)
+    return out
+
+
+def _error(chain, q, target_pos, target_rot, w_rot):
+    T = chain.kernel(q)[:, -1]  # (B, 4, 4)
+    e = target_pos - T[:, :3, 3]  # (B, 3)
+    if target_rot is None:
+        return e, e.norm(dim=-1), None
+    er = _rotvec(target_rot @ T[:, :3, :3].transpose(-1, -2))  # (B, 3) in the base frame
+    full = torch.cat([e, w_rot * er], dim=-1)  # (B, 6)
+    return full, full.norm(dim=-1), er.norm(dim=-1)
+
+
+def solve_ik(
+    chain: KinematicChain,
+    target_pos: torch.Tensor,
+    q_init: torch.Tensor,
+    target_rot: torch.Tensor | None = None,
+    tol: float = 1e-7,
+    rot_tol: float = 1e-6,
+    max_iters: int = 100,
+    damping: float = 1e-2,
+    orientation_weight: float = 0.3,
+    max_step: float = 0.3,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, int]:
+    """Batched damped-least-squares IK from given starts (see the module docstring).
+
+    Args:
+        chain: the robot.
+        target_pos: (B, 3) end-effector positions [m] in the base frame.
+        q_init: (B, D) start configurations [rad]; clipped into the limits first.
+        target_rot: (B, 3, 3) end-effector orientations R_base_ee, or None (free).
+        tol: position error at which a target counts as solved [m].
+        rot_tol: rotation error at which it counts as solved [rad] (with target_rot).
+        max_iters: iteration cap.
+        damping: initial lambda [m]; adapted per target.
+        orientation_weight: metres of error per radian of rotation error [m/rad].
+        max_step: largest change of any joint in one iteration [rad] (a trust region).
+
+    Returns:
+        q (B, D) [rad], position residual (B,) [m], rotation residual (B,) [rad] or None,
+        iterations used.
+    """
+    lo, hi = chain.limits
+    lo, hi = lo.to(q_init), hi.to(q_init)
+    q = torch.minimum(torch.maximum(q_init, lo), hi)
+    B, D = q.shape
+    m = 3 if target_rot is None else 6
+    lam = torch.full((B,), float(damping), dtype=q.dtype, device=q.device)
+    lam_min, lam_max = 1e-9, 1e3
+    eye = torch.eye(m, dtype=q.dtype, device=q.device)
+    e, err, rerr = _error(chain, q, target_pos, target_rot, orientation_weight)
+    pos_err = e[:, :3].norm(dim=-1)
+    stall = torch.zeros(B, dtype=torch.long, device=q.device)
+    it = 0
+    for it in range(1, max_iters + 1):  # noqa: B007 - reported
+        done = pos_err <= tol
+        if rerr is not None:
+            done &= rerr <= rot_tol
+        # a target that has not improved for 10 iterations sits in a local minimum (at a
+        # limit or a singularity): stop spending iterations on it
+        if bool((done | (stall >= 10)).all()):
+            it -= 1
+            break
+        J = chain.kernel.jacobian(q)[:, :m]  # (B, m, D) rows [v; w]
+        if target_rot is not None:
+            J = torch.cat([J[:, :3], orientation_weight * J[:, 3:]], dim=1)
+        for _ in range(2):  # the second pass drops joints pushed against a limit
+            A = J @ J.transpose(-1, -2) + (lam**2)[:, None, None] * eye  # (B, m, m)
+            dq = (J.transpose(-1, -2) @ torch.linalg.solve(A, e.unsqueeze(-1))).squeeze(-1)
+            blocked = ((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0))  # (B, D)
+            if not bool(blocked.any()):
+                break
+            J = J * (~blocked).unsqueeze(1).to(J.dtype)
+        # trust region: from a singular start the first DLS steps can be huge and throw
+        # joints against their limits, where the solver then gets stuck
+        big = dq.abs().amax(-1, keepdim=True) / max_step
+        dq = torch.where(big > 1, dq / big, dq)
+        q_new = torch.minimum(torch.maximum(q + dq, lo), hi)
+        e_new, err_new, rerr_new = _error(chain, q_new, target_pos, target_rot, orientation_weight)
+        better = (err_new < err) & ~done  # (B,)
+        stall = torch.where(better & (err - err_new > 1e-9 * err), 0, stall + 1)
+        b1 = better.unsqueeze(-1)
+        q = torch.where(b1, q_new, q)
+        e = torch.where(b1, e_new, e)
+        err = torch.where(better, err_new, err)
+        if rerr is not None:
+            rerr = torch.where(better, rerr_new, rerr)
+        pos_err = e[:, :3].norm(dim=-1)
+        lam = torch.where(better, (lam * 0.3).clamp(min=lam_min), (lam * 4.0).clamp(max=lam_max))
+    return q, pos_err, rerr, it
+
+
+def _check_positions(positions, dim: int) -> torch.Tensor:
+    if not isinstance(positions, torch.Tensor):
+        positions = torch.as_tensor(positions, dtype=torch.float64)
+    if not positions.is_floating_point():
+        positions = positions.to(torch.float64)
+    if positions.ndim != 3 or positions.shape[-1] != dim:
+        raise UserInputError(
+            f"IK targets must be (K, T, {dim}) end-effector positions [m], got shape "
+            f"{tuple(positions.shape)}."
+        )
+    if not bool(torch.isfinite(positions).all()):
+        bad = (~torch.isfinite(positions)).any(-1).nonzero()[0].tolist()
+        raise UserInputError(
+            f"IK targets contain NaN or inf (first at trajectory {bad[0]}, step {bad[1]})."
+        )
+    return positions
+
+
+def _start(robot, q0, K: int, like: torch.Tensor) -> torch.Tensor:
+    D = robot.n_joints
+    if q0 is None:
+        q0 = nominal_configuration(robot, like.dtype, like.device)
+    q0 = torch.as_tensor(q0, dtype=like.dtype, device=like.device)
+    if q0.shape == (D,):
+        q0 = q0.expand(K, D)
+    if q0.shape != (K, D):
+        raise UserInputError(
+            f"IK start q0 must be ({D},) or ({K}, {D}) joint angles [rad], got {tuple(q0.shape)}."
+        )
+    return q0.clone()
+
+
+def ik_trajectories(
+    robot,
+    positions: torch.Tensor,
+    q0: torch.Tensor | None = None,
+    orientation: torch.Tensor | None = None,
+    tol: float = 1e-7,
+    max_iters: int = 50,
+    first_max_iters: int = 500,
+    damping: float = 1e-2,
+    orientation_weight: float = 0.3,
+    elbow: str | None = None,
+    restarts: int = 16,
+    generator: torch.Generator | None = None,
+) -> IKResult:
+    """Joint trajectories reaching end-effector positions, warm-started along time.
+
+    Args:
+        robot: `KinematicChain` (DLS) or `Planar2Link` (closed form).
+        positions: (K, T, 3) targets [m] in the robot's base frame ((K, T, 2) planar).
+        q0: (D,) or (K, D) start of t = 0 [rad]; default `nominal_configuration` (chain) /
+            used only to pick the 2 pi branch of q1 (planar).
+        orientation: chain only: (3, 3), (K, 3, 3) or (K, T, 3, 3) end-effector
+            orientation R_base_ee to hold; default free.
+        tol: chain: position error at which a point counts as solved [m].
+        max_iters: chain: DLS iterations per later time step.
+        first_max_iters: chain: DLS iterations for t = 0 (from the nominal start).
+        damping: chain: initial DLS damping [m].
+        orientation_weight: chain: metres of error per radian of orientation error.
+        elbow: planar only: ``"up"``/``"down"``, default the arm's own choice.
+        restarts: chain: random starts (uniform within the limits) tried for the t = 0
+            targets that the start from q0 leaves above 1e3 * tol (stuck at a singularity
+            or a limit), and for whole trajectories with a later point above 1e3 * tol
+            (each re-solved along time from each start; the sweep with the smallest worst
+            error is kept, see `IKResult.restarted`). 0 disables.
+        generator: randomness of the restarts (default: a fixed seed, so results repeat).
+
+    Returns:
+        `IKResult` with q (K, T, D) within the limits and residual (K, T) [m].
+    """
+    if isinstance(robot, Planar2Link):
+        if orientation is not None:
+            raise UserInputError("the planar 2-link arm has no orientation to hold; drop it.")
+        return _planar_ik(robot, _check_positions(positions, 2), q0, elbow)
+    if not isinstance(robot, KinematicChain):
+        raise UserInputError(
+            f"IK needs a KinematicChain or Planar2Link, got {type(robot).__name__}."
+        )
+    if elbow is not None:
+        raise UserInputError("elbow= applies to the planar 2-link arm only.")
+    p = _check_positions(positions, 3)
+    K, T, _ = p.shape
+    rot = None
+    if orientation is not None:
+        rot = torch.as_tensor(orientation, dtype=p.dtype, device=p.device)
+        if rot.shape == (3, 3):
+            rot = rot.expand(K, T, 3, 3)
+        elif rot.shape == (K, 3, 3):
+            rot = rot[:, None].expand(K, T, 3, 3)
+        if rot.shape != (K, T, 3, 3):
+            raise UserInputError(
+                f"orientation must be (3, 3), ({K}, 3, 3) or ({K}, {T}, 3, 3) rotation "
+                f"matrices, got {tuple(rot.shape)}."
+            )
+    kw = dict(tol=tol, damping=damping, orientation_weight=orientation_weight)
+    sweep = dict(max_iters=max_iters, first_max_iters=first_max_iters, kw=kw)
+    if restarts > 0 and generator is None:
+        generator = torch.Generator(device=p.device).manual_seed(0)
+    q, r, rr, iters = _sweep(robot, p, rot, _start(robot, q0, K, p), restarts, generator, **sweep)
+    restarted = torch.zeros(K, dtype=torch.bool, device=p.device)
+    # a warm-started sweep can run a joint into its limit and get stuck there for the rest
+    # of the path (e.g. A1 wound the long way round); re-run such trajectories from random
+    # starts and keep the sweep with the smallest worst error, which stays continuous
+    bad = (r.amax(1) > 1e3 * tol).nonzero().squeeze(-1)
+    if restarts > 0 and bad.numel():
+        n = bad.numel()
+        starts = _random_starts(robot, n * restarts, generator, p)
+        pb = p[bad].repeat_interleave(restarts, 0)
+        rb = None if rot is None else rot[bad].repeat_interleave(restarts, 0)
+        qn, rn, rrn, _ = _sweep(robot, pb, rb, starts, 0, generator, **sweep)
+        worst = rn.amax(1).reshape(n, restarts)  # (n, R)
+        best = worst.argmin(-1)
+        pick = torch.arange(n, device=p.device) * restarts + best
+        take = worst.min(-1).values < r[bad].amax(1)
+        sel, src = bad[take], pick[take]
+        q, r = q.clone(), r.clone()
+        q[sel], r[sel] = qn[src], rn[src]
+        if rr is not None:
+            rr = rr.clone()
+            rr[sel] = rrn[src]
+        restarted[sel] = True
+        if bool(restarted.any()) and not bool(restarted.all()):
+            # mixed branches make a useless joint-space distribution: try to put every
+            # trajectory on the restarted one's branch by starting all from its first point
+            k = int(restarted.nonzero()[0])
+            start = q[k, 0].expand(K, -1)
+            qa, ra, rra, _ = _sweep(robot, p, rot, start, 0, generator, **sweep)
+            if float(ra.max()) <= 1e3 * tol:
+                q, r, rr = qa, ra, rra
+                restarted[:] = True
+    return IKResult(q=q, residual=r, rotation_residual=rr, iterations=iters, restarted=restarted)
+
+
+def _random_starts(chain, n: int, generator, like: torch.Tensor) -> torch.Tensor:
+    """(n, D) configurations uniform within the limits ([-pi, pi] where unlimited)."""
+    lo, hi = chain.limits
+    lo, hi = lo.to(like), hi.to(like)
+    lo_f = torch.where(torch.isfinite(lo), lo, torch.full_like(lo, -math.pi))
+    hi_f = torch.where(torch.isfinite(hi), hi, torch.full_like(hi, math.pi))
+    u = torch.rand(n, lo.shape[0], generator=generator, dtype=like.dtype, device=like.device)
+    return lo_f + (hi_f - lo_f) * u
+
+
+def _sweep(chain, p, rot, q, restarts, generator, max_iters, first_max_iters, kw):
+    """Solve (K, T) targets one time step after the other, each from the previous solution."""
+    qs, res, rres, iters = [], [], [], []
+    for t in range(p.shape[1]):
+        rot_t = None if rot is None else rot[:, t]
+        q, r, rr, n = solve_ik(
+            chain, p[:, t], q, rot_t, max_iters=first_max_iters if t == 0 else max_iters, **kw
+        )
+        if t == 0 and restarts > 0:
+            q, r, rr = _restart(
+                chain, p[:, 0], rot_t, q, r, rr, restarts, generator, first_max_iters, kw
+            )
+        qs.append(q)
+        res.append(r)
+        rres.append(rr)
+        iters.append(n)
+    rres = None if rot is None else torch.stack(rres, dim=1)
+    return torch.stack(qs, dim=1), torch.stack(res, dim=1), rres, torch.tensor(iters)
+
+
+def _restart(chain, target, rot, q, r, rr, restarts, generator, max_iters, kw):
+    """Retry badly solved targets from random starts; keep each target's best solution."""
+    bad = (r > 1e3 * kw["tol"]).nonzero().squeeze(-1)
+    if bad.numel() == 0:
+        return q, r, rr
+    n = bad.numel()
+    starts = _random_starts(chain, n * restarts, generator, q)  # (n * R, D)
+    tgt = target[bad].repeat_interleave(restarts, 0)
+    rot_b = None if rot is None else rot[bad].repeat_interleave(restarts, 0)
+    qn, rn, rrn, _ = solve_ik(chain, tgt, starts, rot_b, max_iters=max_iters, **kw)
+    score = rn if rrn is None else rn + kw["orientation_weight"] * rrn
+    best = score.reshape(n, restarts).argmin(-1)  # (n,)
+    pick = torch.arange(n, device=q.device) * restarts + best
+    old = r[bad] if rr is None else r[bad] + kw["orientation_weight"] * rr[bad]
+    take = score[pick] < old
+    q, r = q.clone(), r.clone()
+    q[bad[take]] = qn[pick[take]]
+    r[bad[take]] = rn[pick[take]]
+    if rr is not None:
+        rr = rr.clone()
+        rr[bad[take]] = rrn[pick[take]]
+    return q, r, rr
+
+
+def _planar_ik(arm: Planar2Link, p: torch.Tensor, q0, elbow) -> IKResult:
+    K, T, _ = p.shape
+    inner, outer = arm.reach
+    r = p.norm(dim=-1, keepdim=True)  # (K, T, 1)
+    # project unreachable targets radially onto the annulus; the residual reports it
+    r_in = r.clamp(min=inner, max=outer)
+    safe = torch.where(r > 0, p / r.clamp(min=1e-300), p.new_tensor([1.0, 0.0]))
+    target = torch.where((r > outer) | (r < inner), safe * r_in, p)
+    q = arm.ik(target, elbow=elbow)  # (K, T, 2), q1 in (-pi, pi]
+    lo, hi = arm.limits
+    lo, hi = lo.to(q), hi.to(q)
+    prev = _start(arm, q0, K, p)[:, 0]  # (K,)
+    two_pi = 2 * math.pi
+    q1 = q[..., 0].clone()
+    for t in range(T):
+        cand = q1[:, t, None] + two_pi * q.new_tensor([-1.0, 0.0, 1.0])  # (K, 3)
+        ok = (cand >= lo[0]) & (cand <= hi[0])
+        dist = (cand - prev[:, None]).abs() + torch.where(ok, 0.0, math.inf)
+        pick = dist.argmin(-1, keepdim=True)
+        chosen = cand.gather(-1, pick).squeeze(-1)
+        q1[:, t] = torch.where(ok.any(-1), chosen, q1[:, t])
+        prev = q1[:, t]
+    q = torch.stack([q1, q[..., 1]], dim=-1)
+    q = torch.minimum(torch.maximum(q, lo), hi)
+    residual = (arm.fk(q) - p).norm(dim=-1)
+    return IKResult(
+        q=q,
+        residual=residual,
+        iterations=torch.zeros(T, dtype=torch.long),
+        restarted=torch.zeros(K, dtype=torch.bool, device=p.device),
+    )
