@@ -1,14 +1,19 @@
 # Primary config of experiments/optimize.py. The schema (names, types) is
 # torch_demoopt/config/schema.py; `base_config` checks this file and every override
 # against it, so a misspelt key fails before anything runs.
+#
+# Default job: pick-and-place (seed 4.3), setting D, ProMP conditioned on box 4.
+# The letter task: `task=letter` (it selects scene=letter_default and window=default).
+# `window` and `scene` come before `task` so that a task can select its own defaults.
 defaults:
   - base_config
-  - task: letter
-  - scene: letter_default
   - optimizer: default
   - window: default
   - merge: default
   - logger: default
+  - promp: default
+  - scene: pick_place_d
+  - task: pick_place
   - _self_
 
 seed: 0

@@ -1,18 +1,25 @@
 """Optimise a demonstration distribution around obstacles (the Hydra entry point).
 
-    python experiments/optimize.py                                   # default letter job
-    python experiments/optimize.py task.shape=Worm \
+    python experiments/optimize.py              # default: pick-and-place, setting D, box 4
+    python experiments/optimize.py task=pick_place scene=pick_place_b promp.condition_on=[2,5]
+    python experiments/optimize.py task=pick_place scene=from_point_cloud scene.path=my_scan.ply
+    python experiments/optimize.py task=letter task.shape=Worm \
         'scene.obstacles=[{kind: circle, center: [-20, 5], radius: 3}]' optimizer.B=1.0
-    python experiments/optimize.py -m window.size=3,11,21,41 optimizer.B=0.1,1,10
+    python experiments/optimize.py -m task=letter window.size=3,11,21,41 optimizer.B=0.1,1,10
     tensorboard --logdir outputs/
 
 Pipeline: task (demos -> d, scene, reward; torch_demoopt/tasks) -> modified REPS over
-sliding windows (torch_demoopt.optimize) -> metrics -> outputs. Written into the run's
-Hydra directory (outputs/<date>/<time>/, or outputs/multirun/.../<num>_<overrides>/):
+sliding windows (torch_demoopt.optimize) -> metrics -> outputs. A task with goals
+(pick_place: the boxes) adds the ProMP stage of seed chapter 4: ProMP of the optimised
+distribution -> conditioned on the goals ``promp.condition_on`` -> their metrics
+(``metrics.json["conditioned"]``) and figures (torch_demoopt/promp/pipeline.py).
+Written into the run's Hydra directory (outputs/<date>/<time>/, or
+outputs/multirun/.../<num>_<overrides>/):
 
-    result.pt       distributions, history, config, metrics (torch_demoopt.io.load_result)
-    metrics.json    the keys of torch_demoopt/metrics.py
-    *.png           demos, dofs, samples, curves          (logger.figures)
+    result.pt       distributions, history, config, metrics (torch_demoopt.io.load_result);
+                    with goals also extra["promp"]: the ProMP state dicts (plain tensors)
+    metrics.json    the keys of torch_demoopt/metrics.py (+ "conditioned" with goals)
+    *.png           demos, dofs, samples, curves (+ promp_dofs, views)   (logger.figures)
     events.out.*    TensorBoard scalars/figures/hparams   (logger.tensorboard)
 
 Every file is written atomically, and result.pt / metrics.json only after everything else
@@ -78,6 +85,11 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             f"task.name={conf.task.name!r} is unknown; choose one of {list(TASKS)}."
         )
     problem = TASKS[conf.task.name](conf)
+    if getattr(problem, "goals", None) is not None and conf.promp.enabled:
+        from torch_demoopt.promp.pipeline import check_goal_ids
+
+        conf.promp.validate()  # fail before the optimisation, not after it
+        check_goal_ids(conf.promp.condition_on, problem.goals.shape[0])
     sdf, eps = problem.sdf, conf.scene.safety_radius
     device = problem.demo_dist.mean.device
     T = problem.demo_dist.T  # noqa: N806
@@ -114,6 +126,10 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         for w in metrics["warnings"]:
             log.warning(w)
 
+        stage = None
+        if getattr(problem, "goals", None) is not None and conf.promp.enabled:
+            stage = promp_stage(conf, problem, result, metrics, tb, device)
+
         if conf.logger.figures:
             from torch_demoopt.viz import make_figures, save_figures
 
@@ -121,10 +137,15 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             figs = make_figures(
                 problem.demos, result, problem.scene, result.final.sample(100, g), sdf
             )
+            if stage is not None:
+                from torch_demoopt.viz.figures import make_promp_figures
+
+                g = torch.Generator(device=device).manual_seed(conf.seed + 4)
+                figs.update(make_promp_figures(problem.demos, stage, T, sdf, g))
             for name, fig in figs.items():
                 tb.log_figure(f"figures/{name}", fig)
             save_figures(run_dir, figs)
-        tb.log_hparams(config_dict, metrics)
+        tb.log_hparams(config_dict, {**metrics, **_flat_conditioned(metrics)})
         tb.flush()
 
         extra = {
@@ -136,12 +157,64 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
                 "source": problem.demos.source,
             },
         }
+        if stage is not None:
+            extra["promp"] = stage.state_dict()
         # last, and only now: a run dir with these two files is a complete run
         save_result(run_dir / "result.pt", result, config_dict, metrics, extra)
         write_json(run_dir / "metrics.json", metrics)
     finally:
         tb.close()
     return metrics
+
+
+def promp_stage(conf, problem, result, metrics: dict, tb, device):
+    """ProMP of the optimised distribution, conditioned on the chosen goals; adds
+    ``metrics["conditioned"]`` and logs it. Returns the `ProMPStage`."""
+    import torch
+
+    from torch_demoopt.metrics import conditioned_metrics
+    from torch_demoopt.promp.pipeline import run_promp_stage
+
+    stage = run_promp_stage(result.final, result.demos, problem.goals, conf.promp)
+    g = torch.Generator(device=device).manual_seed(conf.seed + 3)
+    T = result.final.T  # noqa: N806
+    cond = {}
+    for key, promp in stage.conditioned.items():
+        cond[key] = conditioned_metrics(
+            promp,
+            stage.demos_conditioned[key],
+            stage.goals[key],
+            problem.sdf,
+            conf.scene.safety_radius,
+            T,
+            g,
+            conf.promp.samples,
+            conf.promp.phase,
+        )
+        for w in cond[key].get("warnings", []):
+            log.warning("%s: %s", key, w)
+    metrics["conditioned"] = cond
+    tb.log_scalars(0, {k.replace(".", "/"): v for k, v in _flat_conditioned(metrics).items()})
+    log.info(
+        "conditioning: %.3f ms per query; %s",
+        1e3 * stage.condition_seconds,
+        "; ".join(
+            f"{k}: collision_free={m['collision_free_rate']}, goal_error={m['goal_error']:.2g} m"
+            for k, m in cond.items()
+            if m["goal_error"] is not None
+        ),
+    )
+    return stage
+
+
+def _flat_conditioned(metrics: dict) -> dict:
+    """``{"conditioned.box_4.goal_error": 0.001, ...}``: the numeric conditioned metrics."""
+    out = {}
+    for key, m in metrics.get("conditioned", {}).items():
+        for name, v in m.items():
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                out[f"conditioned.{key}.{name}"] = v
+    return out
 
 
 def _debug() -> bool:
@@ -158,6 +231,13 @@ def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         metrics = run(cfg, run_dir)
+    except KeyboardInterrupt:
+        if _debug():
+            raise
+        done = [n for n in ("result.pt", "metrics.json") if (run_dir / n).is_file()]
+        what = f"{' and '.join(done)} complete" if done else "no result.pt or metrics.json written"
+        print(f"error: interrupted (Ctrl-C); {what} in {run_dir}", file=sys.stderr, flush=True)
+        sys.exit(130)
     except USER_ERRORS as e:
         if _debug():
             raise

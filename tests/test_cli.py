@@ -23,7 +23,10 @@ pytestmark = pytest.mark.skipif(
 )
 
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "optimize.py"
+# the default job is pick-and-place; these tests run the letter task
 TINY = [
+    "task=letter",
+    "scene=letter_default",
     "task.points=15",
     "optimizer.iterations=3",
     "optimizer.samples=40",
@@ -179,7 +182,7 @@ def test_default_scene_obstacle_sits_on_the_demo_mean():
     from torch_demoopt.demos import load_lasa
     from torch_demoopt.tasks import build_letter_problem
 
-    cfg = compose([])
+    cfg = compose(["task=letter"])  # the letter task selects its scene, letter_default
     (obstacle,) = cfg.scene.obstacles
     mean15 = load_lasa(cfg.task.shape, cfg.task.points).positions.mean(0)[15]
     torch.testing.assert_close(

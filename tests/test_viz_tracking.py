@@ -155,3 +155,17 @@ def test_disabled_logger_writes_nothing(tmp_path):
         log.log_figure("figures/demos", plot_demos(demos))
         log.log_hparams({"a": 1}, {"m": 1.0})
     assert list(tmp_path.iterdir()) == []
+
+
+def test_views_handle_obstacles_below_zero_height():
+    """Regression: a scene whose only obstacle lies below z = 0 (a table top) crashed."""
+    import torch
+
+    from torch_demoopt.scene import Box, GridSDF
+    from torch_demoopt.viz.figures import plot_views
+
+    table = Box(center=(0.0, 0.0, -0.05), size=(1.0, 1.0, 0.1))
+    sdf = GridSDF.from_primitives([table], (-0.6, -0.6, -0.2), (0.6, 0.6, 0.4), 24)
+    samples = {"optimised": torch.zeros(3, 5, 3, dtype=torch.float64) + 0.1}
+    fig = plot_views(samples, sdf=sdf)
+    assert len(fig.axes) >= 2

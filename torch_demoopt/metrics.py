@@ -23,6 +23,19 @@ eq. 3.2, S = window size in points):
 
 `obstacle_cost` is the per-iteration ``cost/obstacle`` of TensorBoard: the seed's eq. 3.2
 cost sum_t max(eps - sdf(x_t), 0) [world units x steps], unscaled, averaged over samples.
+
+Conditioned ProMPs (``metrics.json["conditioned"]["box_<i>"]``, tasks with goals; seed
+chapter 4, `conditioned_metrics`), for the optimised distribution's ProMP conditioned on
+goal g at phase z_g (promp/pipeline.py), p_g, and the demonstrations' ProMP conditioned on
+the same goal, d_g, both as trajectory Gaussians at the T steps (eq. 2.15, with sigma_y):
+
+- ``collision_free_rate`` / ``safety_free_rate``: as above, over `n_samples` samples of p_g.
+- ``goal_error``: ||mean of p_g at z_g - g|| [world units].
+- ``kl_to_demos``: KL(p_g || d_g) [nats]: how far the obstacles moved the motion to g from
+  what the demonstrations alone would do for g (0 without obstacles, up to the optimiser's
+  and the projection's error).
+- ``end_std``: sqrt of the trace of p_g's covariance at z_g [world units], the remaining
+  spread at the goal.
 """
 
 from __future__ import annotations
@@ -36,7 +49,15 @@ from torch import Tensor
 from torch_demoopt.costs.obstacle import collision_free
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 
-__all__ = ["METRIC_KEYS", "compute_metrics", "far_steps", "mean_squared_jerk", "obstacle_cost"]
+__all__ = [
+    "CONDITIONED_KEYS",
+    "METRIC_KEYS",
+    "compute_metrics",
+    "conditioned_metrics",
+    "far_steps",
+    "mean_squared_jerk",
+    "obstacle_cost",
+]
 
 METRIC_KEYS = (
     "collision_free_rate",
@@ -52,6 +73,14 @@ METRIC_KEYS = (
     "status",
     "merge_repaired",
     "warnings",
+)
+
+CONDITIONED_KEYS = (
+    "collision_free_rate",
+    "safety_free_rate",
+    "goal_error",
+    "kl_to_demos",
+    "end_std",
 )
 
 
@@ -195,3 +224,50 @@ def compute_metrics(
     out["merge_repaired"] = bool(result.merge.repaired)
     out["warnings"] = warns
     return {k: out[k] for k in METRIC_KEYS}
+
+
+def conditioned_metrics(
+    conditioned,
+    reference,
+    goal: Tensor,
+    sdf: Callable[[Tensor], Tensor],
+    safety_radius: float,
+    T: int,  # noqa: N803
+    generator: torch.Generator | None = None,
+    n_samples: int = 1000,
+    phase: float = 1.0,
+) -> dict:
+    """Metrics of one conditioned ProMP (module docstring), JSON-ready.
+
+    Args:
+        conditioned: p_g, the optimised ProMP conditioned on `goal` (a `ProMP`).
+        reference: d_g, the demonstrations' ProMP conditioned on the same goal, or None
+            (then ``kl_to_demos`` is null).
+        goal: (D,) goal [world units].
+        sdf: signed distance, (..., D) points [units] -> (...) [units].
+        safety_radius: eps [units].
+        T: time steps at which p_g is evaluated (phases linspace(0, 1, T)).
+        generator: randomness of the samples.
+        n_samples: samples drawn from p_g.
+        phase: phase at which the goal was observed.
+    """
+    from torch_demoopt.promp.pipeline import trajectory_gaussian
+
+    warns: list[str] = []
+    with torch.no_grad():
+        p = trajectory_gaussian(conditioned, T)
+        x = p.sample(n_samples, generator)  # (n, T, D)
+        z = torch.tensor([float(phase)], dtype=conditioned.dtype, device=conditioned.device)
+        mean_g, var_g = conditioned.marginals(z)  # (1, D) each
+        g = torch.as_tensor(goal, dtype=mean_g.dtype, device=mean_g.device)
+        out = {
+            "collision_free_rate": collision_free(x, sdf, 0.0).double().mean(),
+            "safety_free_rate": collision_free(x, sdf, float(safety_radius)).double().mean(),
+            "goal_error": (mean_g[0] - g).norm(),
+            "kl_to_demos": None if reference is None else p.kl(trajectory_gaussian(reference, T)),
+            "end_std": var_g[0].sum().sqrt(),
+        }
+    res = {k: _finite_or_none(k, out[k], warns) for k in CONDITIONED_KEYS}
+    if warns:
+        res["warnings"] = warns
+    return res

@@ -1,6 +1,10 @@
 # Redrawing a handwritten letter (seed section 3.3): LASA demonstrations in task space.
+# Selecting this task also selects its scene (letter_default) and window (default, 11
+# points); a scene=... or window=... on the command line still wins.
 defaults:
   - base_task
+  - override /scene@_global_.scene: letter_default
+  - override /window@_global_.window: default
   - _self_
 
 name: letter

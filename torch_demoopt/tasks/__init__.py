@@ -1,10 +1,19 @@
 """Tasks: build a problem (demos, d, scene, reward, distance field) from a config.
 
 `TASKS` maps ``task.name`` to its builder; the experiment scripts dispatch through it.
+A problem may also carry ``goals`` (B, D): then the experiment runs the ProMP stage
+(torch_demoopt/promp/pipeline.py) and conditions on the goals ``promp.condition_on``.
 """
 
 from torch_demoopt.tasks.letter import LetterProblem, build_letter_problem
+from torch_demoopt.tasks.pick_place import PickPlaceProblem, build_pick_place_problem
 
-TASKS = {"letter": build_letter_problem}
+TASKS = {"letter": build_letter_problem, "pick_place": build_pick_place_problem}
 
-__all__ = ["TASKS", "LetterProblem", "build_letter_problem"]
+__all__ = [
+    "TASKS",
+    "LetterProblem",
+    "PickPlaceProblem",
+    "build_letter_problem",
+    "build_pick_place_problem",
+]

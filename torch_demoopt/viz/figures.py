@@ -4,6 +4,13 @@ The figures of the seed's evaluation (e.g. Figs. 3.7-3.16): mean +- 2 sigma per 
 freedom of the demonstration, initial and optimised distributions, and samples of the
 optimised distribution in the workspace with the obstacles and their safety margin.
 
+With a ProMP stage (tasks with goals, seed chapter 4) two more, like Figs. 4.10-4.24:
+`plot_promp_dofs`, mean +- 2 sigma per DoF of the demonstrations' ProMP (red), the
+optimised ProMP (green) and the conditioned ones (blue); `plot_views`, 3-D samples in a
+front (x-z) and a top (x-y) view with the obstacles read from the grid distance field
+(front: silhouette along y; top: height of the highest occupied vertex), so scenes from
+primitives, meshes and point clouds are drawn alike.
+
 Figures are built on `matplotlib.figure.Figure` directly (Agg canvas, no pyplot state), so
 they work headless and never open windows; every function returns the Figure.
 """
@@ -25,16 +32,22 @@ from torch_demoopt.io import atomic_path
 
 __all__ = [
     "FIGURE_NAMES",
+    "PROMP_FIGURE_NAMES",
     "draw_obstacles",
     "make_figures",
+    "make_promp_figures",
     "plot_curves",
     "plot_demos",
     "plot_dofs",
+    "plot_promp_dofs",
     "plot_samples",
+    "plot_views",
     "save_figures",
 ]
 
 FIGURE_NAMES = ("demos", "dofs", "samples", "curves")
+PROMP_FIGURE_NAMES = ("promp_dofs", "views")
+_BLUES = ("tab:blue", "navy", "deepskyblue", "slateblue", "steelblue", "darkcyan")
 
 
 def _figure(nrows: int = 1, ncols: int = 1, size=(6.0, 4.5)):
@@ -262,6 +275,167 @@ def make_figures(demos, result, scene=None, samples: Tensor | None = None, sdf=N
         "dofs": plot_dofs(result.final, result.demos, result.initial, demos.dof_names, demos.units),
         "samples": plot_samples(samples, scene, result.final.mean, sdf, result.demos.mean),
         "curves": plot_curves(result.history),
+    }
+
+
+def plot_promp_dofs(
+    demos: TrajectoryGaussian,
+    optimised: TrajectoryGaussian,
+    conditioned: Mapping[str, TrajectoryGaussian],
+    goals: Mapping[str, Tensor] | None = None,
+    dof_names=None,
+    units: str = "",
+) -> Figure:
+    """Per-DoF mean ± 2σ: demonstrations (red), optimised (green), conditioned (blue).
+
+    Args:
+        demos, optimised: trajectory Gaussians, mean (T, D), covariance (T*D, T*D), e.g. of
+            the demos' and the optimised ProMP (eq. 2.15).
+        conditioned: name ("box_4") -> trajectory Gaussian of a conditioned ProMP.
+        goals: name -> (D,) goal, drawn as a cross at the last step.
+        dof_names: D labels; units: unit of the positions.
+    """
+    D = optimised.D  # noqa: N806
+    labels = _dof_labels(D, dof_names, units)
+    fig, axes = _figure(D, 1, size=(7.0, 2.4 * D))
+    for d in range(D):
+        ax = axes[d, 0]
+        _band(ax, demos, d, "demos", "tab:red", alpha=0.2)
+        _band(ax, optimised, d, "optimised", "tab:green", alpha=0.25)
+        for i, (name, g) in enumerate(conditioned.items()):
+            _band(ax, g, d, f"conditioned {name}", _BLUES[i % len(_BLUES)], alpha=0.3)
+            if goals is not None and name in goals:
+                ax.plot([g.T - 1], [float(goals[name][d])], "kx", ms=8)
+        ax.set_ylabel(labels[d])
+    axes[-1, 0].set_xlabel("time step")
+    axes[0, 0].legend(fontsize="x-small", ncol=2)
+    return fig
+
+
+def _occupancy(sdf) -> tuple:
+    """(Z, Y, X) numpy bool occupancy and the grid axes (x, y, z) of a 3-D GridSDF."""
+    import numpy as np
+
+    occ = _np(sdf.values) <= 0.0
+    lo, hi = _np(sdf.lower), _np(sdf.upper)
+    axes = [np.linspace(lo[a], hi[a], n) for a, n in enumerate(sdf.resolution)]
+    return occ, axes
+
+
+def plot_views(
+    samples: Mapping[str, Tensor],
+    sdf=None,
+    demos: Tensor | None = None,
+    goals: Mapping[str, Tensor] | None = None,
+    mean: Tensor | None = None,
+) -> Figure:
+    """Front (x-z) and top (x-y) views of 3-D trajectories with the obstacles.
+
+    Args:
+        samples: name -> (n, T, 3) trajectories [world units], one colour per entry.
+        sdf: optional 3-D `GridSDF`; its occupied vertices (sdf <= 0) are drawn: front view
+            as the silhouette along y, top view shaded by the height of the highest one.
+        demos: optional (K, T, 3) demonstrations, thin red lines.
+        goals: optional name -> (3,) goal, drawn as crosses.
+        mean: optional (T, 3) optimised mean, green.
+    """
+    import numpy as np
+
+    fig, axes = _figure(1, 2, size=(11.0, 4.6))
+    front, top = axes[0, 0], axes[0, 1]
+    if sdf is not None and getattr(sdf, "dim", 0) == 3:
+        occ, (xs, ys, zs) = _occupancy(sdf)
+        sil = occ.any(axis=1)  # (Z, X)
+        front.imshow(
+            sil,
+            origin="lower",
+            extent=(xs[0], xs[-1], zs[0], zs[-1]),
+            cmap="Greys",
+            vmin=0,
+            vmax=2.5,
+            aspect="auto",
+            interpolation="nearest",
+        )
+        has = occ.any(axis=0)  # (Y, X)
+        height = np.where(has, zs[(occ.shape[0] - 1) - np.argmax(occ[::-1], axis=0)], np.nan)
+        lo = float(np.nanmin(height)) if has.any() else 0.0
+        hi = float(np.nanmax(height)) if has.any() else 1.0
+        top.imshow(
+            height,
+            origin="lower",
+            extent=(xs[0], xs[-1], ys[0], ys[-1]),
+            cmap="Greys",
+            # grey levels from the lowest to a bit above the highest surface; any sign
+            vmin=lo,
+            vmax=lo + 1.6 * (hi - lo) + 1e-9,
+            aspect="auto",
+            interpolation="nearest",
+        )
+    if demos is not None:
+        x = _np(demos)
+        for k in range(x.shape[0]):
+            lab = "demos" if k == 0 else None
+            front.plot(x[k, :, 0], x[k, :, 2], color="tab:red", lw=0.8, alpha=0.8, label=lab)
+            top.plot(x[k, :, 0], x[k, :, 1], color="tab:red", lw=0.8, alpha=0.8, label=lab)
+    for i, (name, xs_) in enumerate(samples.items()):
+        x = _np(xs_)
+        color = _BLUES[i % len(_BLUES)]
+        for j in range(x.shape[0]):
+            lab = name if j == 0 else None
+            front.plot(x[j, :, 0], x[j, :, 2], color=color, lw=0.6, alpha=0.25, label=lab)
+            top.plot(x[j, :, 0], x[j, :, 1], color=color, lw=0.6, alpha=0.25, label=lab)
+    if mean is not None:
+        m = _np(mean)
+        front.plot(m[:, 0], m[:, 2], color="tab:green", lw=2.0, label="optimised mean")
+        top.plot(m[:, 0], m[:, 1], color="tab:green", lw=2.0, label="optimised mean")
+    if goals is not None:
+        for g in goals.values():
+            gv = _np(torch.as_tensor(g))
+            front.plot(gv[0], gv[2], "kx", ms=8)
+            top.plot(gv[0], gv[1], "kx", ms=8)
+    front.set_xlabel("x")
+    front.set_ylabel("z")
+    front.set_title("front view (x-z)")
+    top.set_xlabel("x")
+    top.set_ylabel("y")
+    top.set_title("top view (x-y)")
+    top.legend(fontsize="x-small", loc="upper right")
+    return fig
+
+
+def make_promp_figures(
+    demos,
+    stage,
+    T: int,
+    sdf=None,
+    generator: torch.Generator | None = None,
+    n: int = 50,
+) -> dict:
+    """The ProMP figures of a run, keyed by `PROMP_FIGURE_NAMES`.
+
+    Args:
+        demos: `Demonstrations` (positions (K, T, 3)).
+        stage: `torch_demoopt.promp.pipeline.ProMPStage`.
+        T: time steps at which the ProMPs are drawn.
+        sdf: optional 3-D grid distance field for the views.
+        generator: randomness of the drawn samples.
+        n: samples per conditioned ProMP in the views.
+    """
+    from torch_demoopt.promp.pipeline import trajectory_gaussian
+
+    opt = trajectory_gaussian(stage.optimised, T)
+    cond = {k: trajectory_gaussian(p, T) for k, p in stage.conditioned.items()}
+    samples = {k: g.sample(n, generator) for k, g in cond.items()}
+    return {
+        "promp_dofs": plot_promp_dofs(
+            trajectory_gaussian(stage.demos, T),
+            opt,
+            cond,
+            stage.goals,
+            demos.dof_names,
+            demos.units,
+        ),
+        "views": plot_views(samples, sdf, demos.positions, stage.goals, opt.mean),
     }
 
 
