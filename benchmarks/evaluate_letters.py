@@ -69,7 +69,15 @@ from torch_demoopt.scene import GridSDF, Sphere
 
 HERE = Path(__file__).resolve().parent
 SHAPES = (
-    "heee", "Angle", "CShape", "GShape", "JShape", "Leaf_1", "Sshape", "Worm", "Snake",
+    "heee",
+    "Angle",
+    "CShape",
+    "GShape",
+    "JShape",
+    "Leaf_1",
+    "Sshape",
+    "Worm",
+    "Snake",
     "Trapezoid",
 )
 T_POINTS = 41
@@ -101,8 +109,12 @@ def letter_scene(shape: str, points: int = T_POINTS, dtype: torch.dtype = torch.
     sdf = GridSDF.from_primitives([obstacle], lower, upper, GRID_RESOLUTION, dtype=dtype)
     reward = ObstacleReward(sdf, SAFETY_RADIUS, OBSTACLE_WEIGHT)
     return {
-        "positions": positions, "demos": demos, "center": center, "obstacle": obstacle,
-        "sdf": sdf, "reward": reward,
+        "positions": positions,
+        "demos": demos,
+        "center": center,
+        "obstacle": obstacle,
+        "sdf": sdf,
+        "reward": reward,
     }
 
 
@@ -226,14 +238,26 @@ def source_fingerprint() -> dict:
         digest.update(f.relative_to(root).as_posix().encode())
         digest.update(f.read_bytes())
         newest = max(newest, f.stat().st_mtime)
-    out = {"sources_sha256": digest.hexdigest()[:16],
-           "newest_source_mtime": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(newest)),
-           "run_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    out = {
+        "sources_sha256": digest.hexdigest()[:16],
+        "newest_source_mtime": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(newest)),
+        "run_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
     try:
-        out["git_head"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root,
-                                         capture_output=True, text=True, check=True).stdout.strip()
-        status = subprocess.run(["git", "status", "--porcelain", "--", "torch_demoopt"], cwd=root,
-                                capture_output=True, text=True, check=True).stdout
+        out["git_head"] = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--", "torch_demoopt"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
         out["dirty_library_files"] = [line[3:] for line in status.splitlines()]
     except (OSError, subprocess.CalledProcessError):
         pass
@@ -257,12 +281,22 @@ def run_shapes(shapes=SHAPES) -> list[dict]:
         except Exception as e:  # report, never hide: the lead wants the traceback
             _log(f"[{i + 1}/{len(shapes)}] {shape}: CRASH {type(e).__name__}: {e}")
             traceback.print_exc()
-            rows.append({"shape": shape, "error": f"{type(e).__name__}: {e}",
-                         "traceback": traceback.format_exc()})
+            rows.append(
+                {
+                    "shape": shape,
+                    "error": f"{type(e).__name__}: {e}",
+                    "traceback": traceback.format_exc(),
+                }
+            )
             continue
         wall = time.perf_counter() - t0
-        m = evaluate(res.final, sc["demos"], sc["sdf"], window_length(window, sc["demos"].T),
-                     torch.Generator().manual_seed(SEED + 1))
+        m = evaluate(
+            res.final,
+            sc["demos"],
+            sc["sdf"],
+            window_length(window, sc["demos"].T),
+            torch.Generator().manual_seed(SEED + 1),
+        )
         row = {
             "shape": shape,
             "obstacle": f"circle r={OBSTACLE_RADIUS:g} @ ({sc['center'][0]:.1f}, {sc['center'][1]:.1f})",
@@ -274,8 +308,10 @@ def run_shapes(shapes=SHAPES) -> list[dict]:
             "merge_repaired": res.merge.repaired,
         }
         rows.append(row)
-        _log(f"[{i + 1}/{len(shapes)}] {shape}: collision-free {m['collision_free_rate']:.3f}, "
-             f"KL {m['kl_to_demos']:.2f}, {res.iterations} it, {res.seconds:.2f} s")
+        _log(
+            f"[{i + 1}/{len(shapes)}] {shape}: collision-free {m['collision_free_rate']:.3f}, "
+            f"KL {m['kl_to_demos']:.2f}, {res.iterations} it, {res.seconds:.2f} s"
+        )
     return rows
 
 
@@ -292,32 +328,56 @@ def run_merges(shape: str = "heee") -> list[dict]:
         except Exception as e:
             _log(f"merge comparison, {label}: optimize CRASH {type(e).__name__}: {e}")
             traceback.print_exc()
-            rows.append({"windows": label, "merge": "(optimize)", "error": f"{type(e).__name__}: {e}",
-                         "traceback": traceback.format_exc()})
+            rows.append(
+                {
+                    "windows": label,
+                    "merge": "(optimize)",
+                    "error": f"{type(e).__name__}: {e}",
+                    "traceback": traceback.format_exc(),
+                }
+            )
             continue
         wins = Windows.build(demos.T, window.size, window.stride)
         for kind in ("chain", "average", "blend"):
             mgen = torch.Generator().manual_seed(SEED + 2)
             t0 = time.perf_counter()
             try:
-                final, info = merge_windows(kind, res.windows.flat_mean, res.windows.covariance,
-                                            wins, demos.D, mgen)
+                final, info = merge_windows(
+                    kind, res.windows.flat_mean, res.windows.covariance, wins, demos.D, mgen
+                )
             except Exception as e:
                 _log(f"merge comparison, {label} + {kind}: CRASH {type(e).__name__}: {e}")
                 traceback.print_exc()
-                rows.append({"windows": label, "merge": kind, "error": f"{type(e).__name__}: {e}",
-                             "traceback": traceback.format_exc()})
+                rows.append(
+                    {
+                        "windows": label,
+                        "merge": kind,
+                        "error": f"{type(e).__name__}: {e}",
+                        "traceback": traceback.format_exc(),
+                    }
+                )
                 continue
             merge_s = time.perf_counter() - t0
-            m = evaluate(final, demos, sc["sdf"], wins.size, torch.Generator().manual_seed(SEED + 1))
-            rows.append({
-                "windows": label, "merge": kind, **m, "merge_seconds": merge_s,
-                "repaired": info.repaired, "kept_fraction": info.kept_fraction,
-                "optimize_seconds": res.seconds, "iterations": res.iterations,
-            })
-            _log(f"merge comparison, {label} + {kind}: collision-free "
-                 f"{m['collision_free_rate']:.3f}, KL {m['kl_to_demos']:.2f}, "
-                 f"merge {merge_s * 1e3:.1f} ms")
+            m = evaluate(
+                final, demos, sc["sdf"], wins.size, torch.Generator().manual_seed(SEED + 1)
+            )
+            rows.append(
+                {
+                    "windows": label,
+                    "merge": kind,
+                    **m,
+                    "merge_seconds": merge_s,
+                    "repaired": info.repaired,
+                    "kept_fraction": info.kept_fraction,
+                    "optimize_seconds": res.seconds,
+                    "iterations": res.iterations,
+                }
+            )
+            _log(
+                f"merge comparison, {label} + {kind}: collision-free "
+                f"{m['collision_free_rate']:.3f}, KL {m['kl_to_demos']:.2f}, "
+                f"merge {merge_s * 1e3:.1f} ms"
+            )
     return rows
 
 
@@ -341,30 +401,39 @@ def run_recovery(shape: str = "heee", figure: Path | None = HERE / "recovery.png
         res = optimize(demos, zero_reward, OptimizerConfig(), window, MergeConfig(), gen)
         kl0 = float(res.initial.kl(demos))
         kl1 = float(res.final.kl(demos))
-        m = evaluate(res.final, demos, sc["sdf"], window_length(window, demos.T),
-                     torch.Generator().manual_seed(SEED + 1))
+        m = evaluate(
+            res.final,
+            demos,
+            sc["sdf"],
+            window_length(window, demos.T),
+            torch.Generator().manual_seed(SEED + 1),
+        )
         corr_0 = correlation(res.initial.covariance)
         corr_1 = correlation(res.final.covariance)
-        rows.append({
-            "shape": shape,
-            "config": f"{label} (window {size})",
-            "kl_to_demos_initial": kl0,
-            "kl_to_demos_final": kl1,
-            "kl_final_over_initial": kl1 / kl0 if kl0 > 0 else None,
-            "kl_min_over_iterations": float(res.history["kl/demos"].min()),
-            "corr_mean_abs_error_initial": float((corr_0 - corr_d).abs().mean()),
-            "corr_mean_abs_error_final": float((corr_1 - corr_d).abs().mean()),
-            "corr_max_abs_error_final": float((corr_1 - corr_d).abs().max()),
-            "var_ratio_all": m["var_ratio_all"],
-            "jerk_ratio": m["jerk_ratio"],
-            "mean_max_deviation": m["mean_max_deviation"],
-            "iterations": res.iterations,
-            "status": res.status,
-            "seconds": res.seconds,
-        })
+        rows.append(
+            {
+                "shape": shape,
+                "config": f"{label} (window {size})",
+                "kl_to_demos_initial": kl0,
+                "kl_to_demos_final": kl1,
+                "kl_final_over_initial": kl1 / kl0 if kl0 > 0 else None,
+                "kl_min_over_iterations": float(res.history["kl/demos"].min()),
+                "corr_mean_abs_error_initial": float((corr_0 - corr_d).abs().mean()),
+                "corr_mean_abs_error_final": float((corr_1 - corr_d).abs().mean()),
+                "corr_max_abs_error_final": float((corr_1 - corr_d).abs().max()),
+                "var_ratio_all": m["var_ratio_all"],
+                "jerk_ratio": m["jerk_ratio"],
+                "mean_max_deviation": m["mean_max_deviation"],
+                "iterations": res.iterations,
+                "status": res.status,
+                "seconds": res.seconds,
+            }
+        )
         if label == "default":
             panels.append((corr_0, f"initial (KL to d = {kl0:.3g} nats)"))
-        panels.append((corr_1, f"final, window {size}, {res.iterations} it\n(KL to d = {kl1:.3g} nats)"))
+        panels.append(
+            (corr_1, f"final, window {size}, {res.iterations} it\n(KL to d = {kl1:.3g} nats)")
+        )
         _log(f"recovery, window {size}: KL {kl0:.4g} -> {kl1:.4g} nats, {res.iterations} it")
     if figure is not None:
         import matplotlib
@@ -372,16 +441,19 @@ def run_recovery(shape: str = "heee", figure: Path | None = HERE / "recovery.png
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.6),
-                                 constrained_layout=True)
+        fig, axes = plt.subplots(
+            1, len(panels), figsize=(4.2 * len(panels), 4.6), constrained_layout=True
+        )
         for ax, (c, title) in zip(axes, panels, strict=True):
             im = ax.imshow(c.cpu().numpy(), vmin=-1, vmax=1, cmap="RdBu_r")
             ax.set_title(title, fontsize=10)
             ax.set_xlabel("flat index t*D + d")
         axes[0].set_ylabel("flat index t*D + d")
         fig.colorbar(im, ax=list(axes), shrink=0.8, label="correlation")
-        fig.suptitle(f"LASA {shape}, no obstacle: correlation of d, the uncorrelated start, and "
-                     f"the optimised distribution (T={demos.T}, D={demos.D}, B=1)")
+        fig.suptitle(
+            f"LASA {shape}, no obstacle: correlation of d, the uncorrelated start, and "
+            f"the optimised distribution (T={demos.T}, D={demos.D}, B=1)"
+        )
         fig.savefig(figure, dpi=110)
         plt.close(fig)
     return rows
@@ -389,27 +461,43 @@ def run_recovery(shape: str = "heee", figure: Path | None = HERE / "recovery.png
 
 # ----------------------------------------------------------------------- main
 SHAPE_COLUMNS = [
-    ("shape", "shape"), ("obstacle", "obstacle [mm]"),
-    ("collision_free_rate", "collision-free"), ("safety_free_rate", "safety-free"),
-    ("kl_to_demos", "KL to demos [nats]"), ("variance_ratio_far", "var ratio far"),
-    ("far_steps", "far steps"), ("var_ratio_far_S3", "var ratio far (2x3 ref)"),
-    ("mean_max_deviation", "max dev [mm]"), ("jerk_ratio", "jerk ratio"),
-    ("iterations", "it"), ("seconds", "time [s]"),
+    ("shape", "shape"),
+    ("obstacle", "obstacle [mm]"),
+    ("collision_free_rate", "collision-free"),
+    ("safety_free_rate", "safety-free"),
+    ("kl_to_demos", "KL to demos [nats]"),
+    ("variance_ratio_far", "var ratio far"),
+    ("far_steps", "far steps"),
+    ("var_ratio_far_S3", "var ratio far (2x3 ref)"),
+    ("mean_max_deviation", "max dev [mm]"),
+    ("jerk_ratio", "jerk ratio"),
+    ("iterations", "it"),
+    ("seconds", "time [s]"),
 ]
 MERGE_COLUMNS = [
-    ("windows", "windows"), ("merge", "merge"),
-    ("collision_free_rate", "collision-free"), ("safety_free_rate", "safety-free"),
-    ("kl_to_demos", "KL to demos [nats]"), ("variance_ratio_far", "var ratio far"),
-    ("var_ratio_far_S3", "var ratio far (2x3 ref)"), ("repaired", "repaired"),
-    ("merge_seconds", "merge time [s]"), ("optimize_seconds", "optimize [s]"),
+    ("windows", "windows"),
+    ("merge", "merge"),
+    ("collision_free_rate", "collision-free"),
+    ("safety_free_rate", "safety-free"),
+    ("kl_to_demos", "KL to demos [nats]"),
+    ("variance_ratio_far", "var ratio far"),
+    ("var_ratio_far_S3", "var ratio far (2x3 ref)"),
+    ("repaired", "repaired"),
+    ("merge_seconds", "merge time [s]"),
+    ("optimize_seconds", "optimize [s]"),
 ]
 RECOVERY_COLUMNS = [
-    ("shape", "shape"), ("config", "config"), ("kl_to_demos_initial", "KL initial [nats]"),
-    ("kl_to_demos_final", "KL final [nats]"), ("kl_final_over_initial", "final / initial"),
+    ("shape", "shape"),
+    ("config", "config"),
+    ("kl_to_demos_initial", "KL initial [nats]"),
+    ("kl_to_demos_final", "KL final [nats]"),
+    ("kl_final_over_initial", "final / initial"),
     ("kl_min_over_iterations", "min KL over it"),
     ("corr_mean_abs_error_initial", "mean |corr err| initial"),
     ("corr_mean_abs_error_final", "mean |corr err| final"),
-    ("var_ratio_all", "var ratio (all)"), ("iterations", "it"), ("status", "status"),
+    ("var_ratio_all", "var ratio (all)"),
+    ("iterations", "it"),
+    ("status", "status"),
     ("seconds", "time [s]"),
 ]
 
@@ -427,12 +515,20 @@ def main() -> None:
 
     ok = [r for r in shapes if "error" not in r]
     worst = min((r["collision_free_rate"] for r in ok), default=float("nan"))
-    defaults = {"optimizer": asdict(OptimizerConfig()), "window": asdict(WindowConfig()),
-                "merge": asdict(MergeConfig())}
-    scene = {"T": T_POINTS, "obstacle": f"circle radius {OBSTACLE_RADIUS} at demo mean t={OBSTACLE_STEP}",
-             "safety_radius": SAFETY_RADIUS, "weight": OBSTACLE_WEIGHT,
-             "sdf": f"GridSDF.from_primitives, demo bounds + {GRID_MARGIN} mm, {GRID_RESOLUTION}^2",
-             "metric_samples": N_METRIC_SAMPLES, "seed": SEED}
+    defaults = {
+        "optimizer": asdict(OptimizerConfig()),
+        "window": asdict(WindowConfig()),
+        "merge": asdict(MergeConfig()),
+    }
+    scene = {
+        "T": T_POINTS,
+        "obstacle": f"circle radius {OBSTACLE_RADIUS} at demo mean t={OBSTACLE_STEP}",
+        "safety_radius": SAFETY_RADIUS,
+        "weight": OBSTACLE_WEIGHT,
+        "sdf": f"GridSDF.from_primitives, demo bounds + {GRID_MARGIN} mm, {GRID_RESOLUTION}^2",
+        "metric_samples": N_METRIC_SAMPLES,
+        "seed": SEED,
+    }
     errors = [r for r in shapes + merges if "error" in r]
 
     md = [
@@ -466,14 +562,26 @@ def main() -> None:
     ]
     if errors:
         md += ["", "## Errors", ""] + [
-            f"- {r.get('shape', r.get('windows'))} {r.get('merge', '')}: {r['error']}" for r in errors
+            f"- {r.get('shape', r.get('windows'))} {r.get('merge', '')}: {r['error']}"
+            for r in errors
         ]
     text = "\n".join(md) + "\n"
     (HERE / "letters.md").write_text(text)
-    (HERE / "letters.json").write_text(json.dumps({
-        "machine": machine_info(), "source": source_fingerprint(), "scene": scene, "defaults": defaults,
-        "shapes": shapes, "merges": merges, "recovery": recovery, "total_seconds": total,
-    }, indent=2))
+    (HERE / "letters.json").write_text(
+        json.dumps(
+            {
+                "machine": machine_info(),
+                "source": source_fingerprint(),
+                "scene": scene,
+                "defaults": defaults,
+                "shapes": shapes,
+                "merges": merges,
+                "recovery": recovery,
+                "total_seconds": total,
+            },
+            indent=2,
+        )
+    )
     print()
     print(text)
 

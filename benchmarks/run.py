@@ -87,8 +87,11 @@ def pick_and_place_demos(
             direction = g - start
             side = torch.stack([-direction[1], direction[0], direction.new_zeros(())])
             side = side / side.norm()
-            x = (start + progress[:, None] * direction
-                 + arc[:, None] * (lift * torch.tensor([0.0, 0.0, 1.0], dtype=dtype) + bow * side))
+            x = (
+                start
+                + progress[:, None] * direction
+                + arc[:, None] * (lift * torch.tensor([0.0, 0.0, 1.0], dtype=dtype) + bow * side)
+            )
             demos.append(x)
     return torch.stack(demos)  # (K, T, 3)
 
@@ -100,20 +103,34 @@ def problem_3d(dtype: torch.dtype = torch.float64) -> dict:
     center = demos.mean[7]  # top of the arcs; the demos to the middle goal pass through it
     obstacle = Sphere(tuple(center.tolist()), 0.05)
     flat = positions.reshape(-1, 3)
-    sdf = GridSDF.from_primitives([obstacle], flat.amin(0) - 0.1, flat.amax(0) + 0.1, 96,
-                                  dtype=dtype)
+    sdf = GridSDF.from_primitives(
+        [obstacle], flat.amin(0) - 0.1, flat.amax(0) + 0.1, 96, dtype=dtype
+    )
     reward = ObstacleReward(sdf, 0.02, 100.0)
     # how many demos the sphere actually blocks
     crossing = int((sdf(positions) <= 0).any(-1).sum())
-    return {"positions": positions, "demos": demos, "sdf": sdf, "reward": reward,
-            "window": WindowConfig(size="3"), "center": center, "radius": 0.05,
-            "safety_radius": 0.02, "demos_crossing": crossing}
+    return {
+        "positions": positions,
+        "demos": demos,
+        "sdf": sdf,
+        "reward": reward,
+        "window": WindowConfig(size="3"),
+        "center": center,
+        "radius": 0.05,
+        "safety_radius": 0.02,
+        "demos_crossing": crossing,
+    }
 
 
 def problem_letter(dtype: torch.dtype = torch.float64) -> dict:
     sc = letter_scene("heee", 41, dtype)
-    return {**sc, "window": WindowConfig(size="11"), "radius": 3.0, "safety_radius": 1.0,
-            "demos_crossing": int((sc["sdf"](sc["positions"]) <= 0).any(-1).sum())}
+    return {
+        **sc,
+        "window": WindowConfig(size="11"),
+        "radius": 3.0,
+        "safety_radius": 1.0,
+        "demos_crossing": int((sc["sdf"](sc["positions"]) <= 0).any(-1).sum()),
+    }
 
 
 # ------------------------------------------------------------------------ timing
@@ -121,7 +138,9 @@ def one_run(problem: dict, seed: int):
     config = OptimizerConfig(samples=SAMPLES, iterations=ITERATIONS, tol=0.0)
     gen = torch.Generator().manual_seed(seed)
     t0 = time.perf_counter()
-    res = optimize(problem["demos"], problem["reward"], config, problem["window"], MergeConfig(), gen)
+    res = optimize(
+        problem["demos"], problem["reward"], config, problem["window"], MergeConfig(), gen
+    )
     wall = time.perf_counter() - t0
     return res, wall
 
@@ -144,8 +163,11 @@ def time_problem(name: str, problem: dict) -> dict:
     d = problem["demos"]
     return {
         "problem": name,
-        "T": d.T, "D": d.D, "K": int(problem["positions"].shape[0]),
-        "window": int(problem["window"].size), "samples": SAMPLES,
+        "T": d.T,
+        "D": d.D,
+        "K": int(problem["positions"].shape[0]),
+        "window": int(problem["window"].size),
+        "samples": SAMPLES,
         "iterations": int(statistics.median(iters)),
         "seconds_per_run_median": med,
         "seconds_per_run_all": walls,
@@ -171,7 +193,7 @@ def profile_letter(problem: dict, top: int = 15) -> dict:
         pstats.Stats(prof, stream=buf).strip_dirs().sort_stats(key).print_stats(top)
         text = buf.getvalue()
         # drop pstats' preamble up to the column header
-        out[key] = text[text.find("   ncalls"):].rstrip() if "   ncalls" in text else text
+        out[key] = text[text.find("   ncalls") :].rstrip() if "   ncalls" in text else text
     return out
 
 
@@ -184,14 +206,30 @@ def plot(rows: list[dict], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 4.2), constrained_layout=True)
     labels = [f"{r['problem']}\nT={r['T']} D={r['D']} S={r['window']}" for r in rows]
     xs = range(len(rows))
-    ax.bar(xs, [r["seconds_per_run_median"] for r in rows], color="tab:blue", alpha=0.7,
-           label=f"median of {REPEATS} runs")
+    ax.bar(
+        xs,
+        [r["seconds_per_run_median"] for r in rows],
+        color="tab:blue",
+        alpha=0.7,
+        label=f"median of {REPEATS} runs",
+    )
     for i, r in enumerate(rows):
         ax.plot([i] * len(r["seconds_per_run_all"]), r["seconds_per_run_all"], "k.", ms=6)
-        ax.hlines(r["target_seconds"], i - 0.4, i + 0.4, colors="tab:red", linestyles="--",
-                  label="target" if i == 0 else None)
-        ax.annotate(f"{r['seconds_per_run_median']:.2f} s\n({r['ms_per_iteration']:.1f} ms/it)",
-                    (i + 0.2, r["seconds_per_run_median"]), ha="left", va="bottom", fontsize=9)
+        ax.hlines(
+            r["target_seconds"],
+            i - 0.4,
+            i + 0.4,
+            colors="tab:red",
+            linestyles="--",
+            label="target" if i == 0 else None,
+        )
+        ax.annotate(
+            f"{r['seconds_per_run_median']:.2f} s\n({r['ms_per_iteration']:.1f} ms/it)",
+            (i + 0.2, r["seconds_per_run_median"]),
+            ha="left",
+            va="bottom",
+            fontsize=9,
+        )
     ax.set_xticks(list(xs), labels)
     ax.set_yscale("log")
     ax.set_ylabel(f"seconds per run ({ITERATIONS} iterations, {SAMPLES} samples)")
@@ -214,14 +252,19 @@ def main() -> None:
         "machine": machine,
         "source": source_fingerprint(),
         "settings": {
-            "repeats": REPEATS, "warmup": 1, "iterations": ITERATIONS, "samples": SAMPLES,
-            "tol": 0.0, "optimizer_defaults_otherwise": True, "merge": MergeConfig().kind,
+            "repeats": REPEATS,
+            "warmup": 1,
+            "iterations": ITERATIONS,
+            "samples": SAMPLES,
+            "tol": 0.0,
+            "optimizer_defaults_otherwise": True,
+            "merge": MergeConfig().kind,
             "coupled": WindowConfig().coupled,
             "letter": "LASA heee, T=41, circle r=3 mm at demo mean t=15, safety 1 mm, "
-                      "weight 100, GridSDF 256^2 over demo bounds + 10 mm",
+            "weight 100, GridSDF 256^2 over demo bounds + 10 mm",
             "3d": "9 synthetic pick-and-place demos (3 goals x 3), T=15, sphere r=0.05 m at "
-                  "demo mean t=7, safety 0.02 m, weight 100, GridSDF 96^3 over demo bounds "
-                  "+ 0.1 m",
+            "demo mean t=7, safety 0.02 m, weight 100, GridSDF 96^3 over demo bounds "
+            "+ 0.1 m",
         },
         "timing": rows,
         "profile_letter_top15": prof,
@@ -229,17 +272,28 @@ def main() -> None:
     (HERE / "results.json").write_text(json.dumps(results, indent=2))
     plot(rows, HERE / "timing.png")
 
-    cols = [("problem", "problem"), ("T", "T"), ("D", "D"), ("K", "K"), ("window", "window"),
-            ("samples", "samples"), ("iterations", "it"),
-            ("seconds_per_run_median", "s / run (median)"),
-            ("ms_per_iteration", "ms / it"), ("target_seconds", "target s / run"),
-            ("meets_target", "meets target"), ("speedup_needed", "x over target"),
-            ("collision_free_rate_last_run", "collision-free")]
+    cols = [
+        ("problem", "problem"),
+        ("T", "T"),
+        ("D", "D"),
+        ("K", "K"),
+        ("window", "window"),
+        ("samples", "samples"),
+        ("iterations", "it"),
+        ("seconds_per_run_median", "s / run (median)"),
+        ("ms_per_iteration", "ms / it"),
+        ("target_seconds", "target s / run"),
+        ("meets_target", "meets target"),
+        ("speedup_needed", "x over target"),
+        ("collision_free_rate_last_run", "collision-free"),
+    ]
     print()
     print(markdown_table(rows, cols))
     print()
-    print(f"machine: {machine['cpu']}, {machine['cpu_count']} cores, torch {machine['torch']}, "
-          f"{machine['torch_threads']} thread; load average before {load_before}")
+    print(
+        f"machine: {machine['cpu']}, {machine['cpu_count']} cores, torch {machine['torch']}, "
+        f"{machine['torch_threads']} thread; load average before {load_before}"
+    )
     print()
     print("letter run, cProfile, top 15 by cumulative time:")
     print(prof["cumulative"])

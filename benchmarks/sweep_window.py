@@ -67,50 +67,86 @@ def main() -> None:
         except Exception as e:
             print(f"window {size}: CRASH {type(e).__name__}: {e}", flush=True)
             traceback.print_exc()
-            rows.append({"window": size, "error": f"{type(e).__name__}: {e}",
-                         "traceback": traceback.format_exc()})
+            rows.append(
+                {
+                    "window": size,
+                    "error": f"{type(e).__name__}: {e}",
+                    "traceback": traceback.format_exc(),
+                }
+            )
             continue
         m = evaluate(res.final, demos, sc["sdf"], size, torch.Generator().manual_seed(SEED + 1))
-        rows.append({"window": size, **m, "iterations": res.iterations, "status": res.status,
-                     "seconds": res.seconds, "merge_repaired": res.merge.repaired})
+        rows.append(
+            {
+                "window": size,
+                **m,
+                "iterations": res.iterations,
+                "status": res.status,
+                "seconds": res.seconds,
+                "merge_repaired": res.merge.repaired,
+            }
+        )
         per_step[size] = (res.final.variance / demos.variance).mean(-1).tolist()  # (T,)
-        print(f"window {size}: collision-free {m['collision_free_rate']:.3f}, KL "
-              f"{m['kl_to_demos']:.1f}, var ratio far {m['variance_ratio_far']}, "
-              f"(2x{REFERENCE_S} ref) {m['var_ratio_far_S3']:.3f}, {res.seconds:.2f} s", flush=True)
+        print(
+            f"window {size}: collision-free {m['collision_free_rate']:.3f}, KL "
+            f"{m['kl_to_demos']:.1f}, var ratio far {m['variance_ratio_far']}, "
+            f"(2x{REFERENCE_S} ref) {m['var_ratio_far_S3']:.3f}, {res.seconds:.2f} s",
+            flush=True,
+        )
 
     ok = [r for r in rows if "error" not in r]
     ref = [r["var_ratio_far_S3"] for r in ok]
     monotone = all(a >= b for a, b in zip(ref, ref[1:], strict=False))
-    cols = [("window", "window S"), ("collision_free_rate", "collision-free"),
-            ("safety_free_rate", "safety-free"), ("kl_to_demos", "KL to demos [nats]"),
-            ("variance_ratio_far", "var ratio far (>2S)"), ("far_steps", "far steps (>2S)"),
-            ("var_ratio_far_S3", f"var ratio far (>2x{REFERENCE_S} ref)"),
-            ("var_ratio_all", "var ratio (all steps)"), ("jerk_ratio", "jerk ratio"),
-            ("iterations", "it"), ("seconds", "time [s]")]
+    cols = [
+        ("window", "window S"),
+        ("collision_free_rate", "collision-free"),
+        ("safety_free_rate", "safety-free"),
+        ("kl_to_demos", "KL to demos [nats]"),
+        ("variance_ratio_far", "var ratio far (>2S)"),
+        ("far_steps", "far steps (>2S)"),
+        ("var_ratio_far_S3", f"var ratio far (>2x{REFERENCE_S} ref)"),
+        ("var_ratio_all", "var ratio (all steps)"),
+        ("jerk_ratio", "jerk ratio"),
+        ("iterations", "it"),
+        ("seconds", "time [s]"),
+    ]
     ref_far = far_mask(near, REFERENCE_S)
-    text = "\n".join([
-        "# Window-size sweep on LASA heee (benchmarks/sweep_window.py)",
-        "",
-        "Standard letter scene, B = 1, default config otherwise. 'far (>2S)' is the "
-        "metrics.json definition (relative to each run's window; None when no step is far "
-        "enough); the reference column uses the same "
-        f"{int(ref_far.sum())} steps for every size (more than {2 * REFERENCE_S} steps from "
-        f"the {int(near.sum())} steps where the demo mean is within the safety radius).",
-        "",
-        markdown_table(rows, cols),
-        "",
-        f"Reference-set variance ratio non-increasing with window size: {monotone}.",
-        "",
-        f"Library source: {source_fingerprint()}.",
-    ]) + "\n"
+    text = (
+        "\n".join(
+            [
+                "# Window-size sweep on LASA heee (benchmarks/sweep_window.py)",
+                "",
+                "Standard letter scene, B = 1, default config otherwise. 'far (>2S)' is the "
+                "metrics.json definition (relative to each run's window; None when no step is far "
+                "enough); the reference column uses the same "
+                f"{int(ref_far.sum())} steps for every size (more than {2 * REFERENCE_S} steps from "
+                f"the {int(near.sum())} steps where the demo mean is within the safety radius).",
+                "",
+                markdown_table(rows, cols),
+                "",
+                f"Reference-set variance ratio non-increasing with window size: {monotone}.",
+                "",
+                f"Library source: {source_fingerprint()}.",
+            ]
+        )
+        + "\n"
+    )
     (HERE / "window_sweep.md").write_text(text)
-    (HERE / "window_sweep.json").write_text(json.dumps({
-        "machine": machine_info(), "source": source_fingerprint(), "shape": SHAPE,
-        "near_steps": torch.nonzero(near).reshape(-1).tolist(),
-        "reference_far_steps": torch.nonzero(ref_far).reshape(-1).tolist(),
-        "rows": rows, "per_step_variance_ratio": per_step,
-        "reference_ratio_non_increasing": monotone,
-    }, indent=2))
+    (HERE / "window_sweep.json").write_text(
+        json.dumps(
+            {
+                "machine": machine_info(),
+                "source": source_fingerprint(),
+                "shape": SHAPE,
+                "near_steps": torch.nonzero(near).reshape(-1).tolist(),
+                "reference_far_steps": torch.nonzero(ref_far).reshape(-1).tolist(),
+                "rows": rows,
+                "per_step_variance_ratio": per_step,
+                "reference_ratio_non_increasing": monotone,
+            },
+            indent=2,
+        )
+    )
 
     import matplotlib
 
@@ -119,11 +155,19 @@ def main() -> None:
 
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11.5, 4.2), constrained_layout=True)
     s = [r["window"] for r in ok]
-    ax.plot(s, [r["var_ratio_far_S3"] for r in ok], "o-",
-            label=f"far: > 2x{REFERENCE_S} steps from obstacle (same steps for all S)")
-    own = [(r["window"], r["variance_ratio_far"]) for r in ok if r["variance_ratio_far"] is not None]
+    ax.plot(
+        s,
+        [r["var_ratio_far_S3"] for r in ok],
+        "o-",
+        label=f"far: > 2x{REFERENCE_S} steps from obstacle (same steps for all S)",
+    )
+    own = [
+        (r["window"], r["variance_ratio_far"]) for r in ok if r["variance_ratio_far"] is not None
+    ]
     if own:
-        ax.plot(*zip(*own, strict=True), "s--", label="far: > 2S steps (metrics.json; None for large S)")
+        ax.plot(
+            *zip(*own, strict=True), "s--", label="far: > 2S steps (metrics.json; None for large S)"
+        )
     ax.plot(s, [r["var_ratio_all"] for r in ok], "^:", label="all steps")
     ax.set_xscale("log")
     ax.minorticks_off()

@@ -94,7 +94,11 @@ class Planar2Link:
                 f"Planar2Link: limits={limits!r} must be ((lower_q1, lower_q2), "
                 "(upper_q1, upper_q2)) in radians."
             ) from exc
-        if len(lower) != 2 or len(upper) != 2 or any(lo >= hi for lo, hi in zip(lower, upper)):
+        if (
+            len(lower) != 2
+            or len(upper) != 2
+            or any(lo >= hi for lo, hi in zip(lower, upper, strict=True))
+        ):
             raise UserInputError(
                 f"Planar2Link: limits={limits!r} must be two pairs (lower, upper) with "
                 "lower < upper for each joint, in radians."
