@@ -220,17 +220,55 @@ def reps_step(
     f = reward + B * log_ratio
     eta = solve_dual(f, B, epsilon, eta_init)
     tau = (B + eta).clamp_min(torch.finfo(x.dtype).tiny ** 0.5)
-    a = (B / tau)[:, None]  # (W, 1)
+    g_mean, g_cov = interpolate(q_mean, chol_q, target, B / tau)
+    new_mean, new_cov, ess = rb_update(x, reward, active, q_mean, q_cov, g_mean, g_cov, tau, couple)
+    new_mean, new_cov, kl_step, frac = _kl_guard(
+        q_mean, q_cov, chol_q, new_mean, new_cov, epsilon if kl_guard else math.inf, shared_step
+    )
+    info = StepInfo(eta=eta, ess=ess, kl_step=kl_step, step_fraction=frac, active=active.sum(-1))
+    return new_mean, new_cov, info
 
-    # g_a ∝ d^a q^(1-a): precisions and precision-weighted means interpolate
+
+def interpolate(
+    q_mean: Tensor, chol_q: Tensor, target: DemoTarget, a: Tensor
+) -> tuple[Tensor, Tensor]:
+    """g_a ∝ d^a q^(1-a): precisions and precision-weighted means interpolate.
+
+    Args:
+        q_mean: (W, m); chol_q: (W, m, m) Cholesky factor of q's covariance;
+        target: d per window; a: (W,) exponents B / (B + eta) in [0, 1].
+    Returns:
+        mean (W, m), covariance (W, m, m) of g_a.
+    """
+    a = a[:, None]
     prec_q = torch.cholesky_inverse(chol_q)
     prec_g = symmetrize(a[..., None] * target.prec + (1.0 - a[..., None]) * prec_q)
     chol_g = cholesky(prec_g, "interpolated precision")
     h = a * target.prec_mean + (1.0 - a) * (prec_q @ q_mean[..., None])[..., 0]
     g_mean = torch.cholesky_solve(h[..., None], chol_g)[..., 0]
-    g_cov = symmetrize(torch.cholesky_inverse(chol_g))
+    return g_mean, symmetrize(torch.cholesky_inverse(chol_g))
 
-    # active marginal from the samples (Rao-Blackwellised weights), the rest analytic
+
+def rb_update(
+    x: Tensor,
+    reward: Tensor,
+    active: Tensor,
+    q_mean: Tensor,
+    q_cov: Tensor,
+    g_mean: Tensor,
+    g_cov: Tensor,
+    tau: Tensor,
+    couple: Callable[[Tensor], Tensor] | None = None,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """The Rao-Blackwellised fit: p = g_a(x_F | x_A) p(x_A), p(x_A) from weighted samples.
+
+    Args:
+        x: (W, N, m) samples from q; reward: (W, N); active: (W, m) bool;
+        q_mean, q_cov: q per window; g_mean, g_cov: g_a per window; tau: (W,) B + eta;
+        couple: optional hook on the normalised weights (see `reps_step`).
+    Returns:
+        new mean (W, m), new covariance (W, m, m), effective sample size (W,).
+    """
     logw = (
         reward / tau[:, None]
         + masked_log_prob(x, g_mean, g_cov, active)
@@ -249,12 +287,7 @@ def reps_step(
     lam = (dim_a / (dim_a + ess))[:, None, None]
     c_a = (1.0 - lam) * c_a + lam * g_cov
     new_cov = symmetrize(g_cov - gain @ g_cov + gain @ c_a @ gain.mT)
-
-    new_mean, new_cov, kl_step, frac = _kl_guard(
-        q_mean, q_cov, chol_q, new_mean, new_cov, epsilon if kl_guard else math.inf, shared_step
-    )
-    info = StepInfo(eta=eta, ess=ess, kl_step=kl_step, step_fraction=frac, active=active.sum(-1))
-    return new_mean, new_cov, info
+    return new_mean, new_cov, ess
 
 
 def _kl_guard(
