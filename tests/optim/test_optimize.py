@@ -54,19 +54,25 @@ def test_no_obstacle_recovers_the_demo_distribution(demos_2d):
     assert float(res.initial.covariance[0, 2]) == 0.0  # the start really was uncorrelated
 
 
-def test_no_obstacle_with_windows_gets_much_closer_to_the_demos(demos_2d):
+def test_no_obstacle_with_windows_converges_to_the_windowed_demo_distribution(demos_2d):
+    """With windows the target is the Gauss-Markov chain of d's window marginals."""
+    from torch_demoopt.optim.merge import chain_merge
+    from torch_demoopt.optim.windows import Windows
+
     d = fit_trajectory_gaussian(demos_2d)
     res = optimize(
         d,
         zero_reward,
-        OptimizerConfig(iterations=60, samples=60),
+        OptimizerConfig(iterations=80, samples=60),
         WindowConfig(size="5"),
         generator=torch.Generator().manual_seed(0),
     )
-    assert float(res.final.kl(d)) < 0.2 * float(res.initial.kl(d))
-    # the per-iteration consensus (average + PD repair) biases variances somewhat
-    ratio = res.final.variance / d.variance
-    assert torch.all(ratio > 0.5) and torch.all(ratio < 1.5)
+    w = Windows.build(d.T, 5)
+    dw = d.windows(w.starts, 5)
+    chain, _ = chain_merge(dw.flat_mean, dw.covariance, w, d.D)
+    assert float(res.final.kl(chain)) < 1e-3 * float(res.initial.kl(chain))
+    torch.testing.assert_close(res.final.variance, d.variance, rtol=1e-3, atol=0)
+    assert float(res.final.kl(d)) < 1e-2 * float(res.initial.kl(d))
 
 
 @pytest.mark.parametrize("coupled", [True, False])

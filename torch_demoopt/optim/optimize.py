@@ -36,7 +36,7 @@ from torch_demoopt.distributions.fit import uncorrelated_start
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.optim.coupling import shared_weights
-from torch_demoopt.optim.merge import MERGES, MergeInfo, average_merge, merge_windows
+from torch_demoopt.optim.merge import MERGES, MergeInfo, average_merge, chain_merge, merge_windows
 from torch_demoopt.optim.reps import DemoTarget, reps_step
 from torch_demoopt.optim.windows import Windows
 
@@ -184,6 +184,9 @@ def optimize(
     q0 = init if init is not None else uncorrelated_start(demos, config.zeta)
     d_w = demos.windows(windows.starts.to(demos.mean.device), S)
     target = DemoTarget.from_moments(d_w.flat_mean, d_w.covariance)
+    demo_chain, _ = chain_merge(d_w.flat_mean, d_w.covariance, windows, D)
+    chain_target = DemoTarget.from_moments(demo_chain.flat_mean[None], demo_chain.covariance[None])
+    eta_global = None
     steps = windows.steps().to(demos.mean.device)
 
     q_global = q0
@@ -230,27 +233,50 @@ def optimize(
             couple = None  # the seed's independent windows: nothing shared
             total_reward = reward.mean(1).sum() * T / (W * S)  # window sums, rescaled
         active = active.repeat_interleave(D, dim=-1)  # (W, m)
-        new_mean, new_cov, info = reps_step(
-            xw,
-            reward,
-            active,
-            q_w.flat_mean,
-            q_w.covariance,
-            target,
-            config.B,
-            config.epsilon,
-            eta,
-            couple,
-            window.coupled,
-        )
-        eta = info.eta
-        if window.coupled:
-            q_global, _ = average_merge(new_mean, new_cov, windows, D)  # consensus
+        if window.coupled and not bool(active.any()):
+            # No sample is penalised anywhere: every window's update is its analytic
+            # interpolation towards d. Done per window, the interpolations of overlapping
+            # marginals disagree slightly and the consensus loses the demos' correlations;
+            # done once for the whole trajectory against the windowed demo target (the
+            # Gauss-Markov chain of d's windows) it is exact and consistent, and converges
+            # to that target (measured on heee, window 11: KL to d 31 instead of 2300).
+            new_mean, new_cov, info = reps_step(
+                x.reshape(1, N, T * D),
+                torch.zeros_like(total_reward).expand(1, N),
+                torch.zeros(1, T * D, dtype=torch.bool, device=x.device),
+                q_global.flat_mean[None],
+                q_global.covariance[None],
+                chain_target,
+                config.B,
+                config.epsilon * T / S,  # the bound of the ~T/S windows the trajectory spans
+                eta_global,
+            )
+            eta_global = info.eta
+            q_global = TrajectoryGaussian.from_flat(new_mean[0], new_cov[0], D)
             q_w = q_global.windows(windows.starts.to(demos.mean.device), S)
             kl_d = q_global.kl(demos)
         else:
-            q_w = TrajectoryGaussian.from_flat(new_mean, new_cov, D)
-            kl_d = q_w.kl(d_w).sum()
+            new_mean, new_cov, info = reps_step(
+                xw,
+                reward,
+                active,
+                q_w.flat_mean,
+                q_w.covariance,
+                target,
+                config.B,
+                config.epsilon,
+                eta,
+                couple,
+                window.coupled,
+            )
+            eta = info.eta
+            if window.coupled:
+                q_global, _ = average_merge(new_mean, new_cov, windows, D)  # consensus
+                q_w = q_global.windows(windows.starts.to(demos.mean.device), S)
+                kl_d = q_global.kl(demos)
+            else:
+                q_w = TrajectoryGaussian.from_flat(new_mean, new_cov, D)
+                kl_d = q_w.kl(d_w).sum()
         stats = {
             "reward/mean": float(total_reward),
             "kl/demos": float(kl_d),
