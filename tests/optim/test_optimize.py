@@ -178,3 +178,26 @@ def test_project_hook_keeps_every_rollout_feasible(demos_2d):
     assert max(seen) <= 4.0
     assert float(d.mean.max()) > 4.0  # the clip really acts on this problem
     assert res.iterations == 5
+
+
+def test_an_unavoidable_obstacle_ends_infeasible(demos_2d):
+    d = fit_trajectory_gaussian(demos_2d)
+    # a huge circle over the whole workspace: no rollout can be free of it
+    res = optimize(
+        d,
+        circle_reward([5.0, 2.0], 100.0),
+        OptimizerConfig(iterations=5, samples=40),
+        WindowConfig(size="5"),
+        generator=torch.Generator().manual_seed(0),
+    )
+    assert res.status == "infeasible"
+    assert torch.all(res.history["reward/free_fraction"] == 0)
+    assert torch.isfinite(res.final.covariance).all()
+    ok = optimize(
+        d,
+        zero_reward,
+        OptimizerConfig(iterations=5, samples=40),
+        WindowConfig(size="5"),
+        generator=torch.Generator().manual_seed(0),
+    )
+    assert ok.status != "infeasible"

@@ -99,7 +99,9 @@ class OptimizationResult:
     initial: the starting policy.
     windows: the final window distributions, batch (W,).
     history: per-iteration tensors (iterations,), keyed by TensorBoard tag.
-    status: "converged" or "max_iterations".
+    status: "converged", "max_iterations", or "infeasible" when not one rollout of the last
+        `patience` iterations was free of penalties (meaningful for penalty rewards such as
+        the obstacle hinge of eq. 3.2, whose rewards are zero where nothing is violated).
     """
 
     final: TrajectoryGaussian
@@ -201,6 +203,7 @@ def optimize(
             "reps/ess",
             "reps/kl_step",
             "reps/step_fraction",
+            "reward/free_fraction",
         )
     }
     status = "max_iterations"
@@ -284,6 +287,8 @@ def optimize(
             "reps/ess": float(info.ess.min()),
             "reps/kl_step": float(info.kl_step.max()),
             "reps/step_fraction": float(info.step_fraction.min()),
+            # rollouts without any penalty (every per-step reward zero)
+            "reward/free_fraction": float((r == 0).all(-1).double().mean()),
         }
         for k, v in stats.items():
             hist[k].append(v)
@@ -298,6 +303,8 @@ def optimize(
         if _converged(hist, config.patience, config.tol):
             status = "converged"
             break
+    if max(hist["reward/free_fraction"][-config.patience :]) == 0.0:
+        status = "infeasible"  # not one penalty-free rollout lately: the scene wins
     bar.close()
 
     final, merge_info = merge_windows(
