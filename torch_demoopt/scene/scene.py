@@ -193,3 +193,27 @@ class Scene:
                 f"points have {points.shape[-1]} coordinates in their last axis but the scene "
                 f"is {self.dim}-D."
             )
+
+
+def check_start_and_goal(sdf, trajectories: torch.Tensor, units: str = "") -> None:
+    """Refuse a scene whose obstacles cover where the demonstrations start or end.
+
+    A movement that has to begin or finish inside an obstacle cannot be made collision-free
+    by any deformation, so this is the user's input to fix, not the optimiser's problem.
+
+    Args:
+        sdf: callable (..., dim) -> (...) signed distance (negative inside).
+        trajectories: (K, T, dim) demonstrations in the scene's frame.
+    """
+    ends = torch.stack([trajectories[:, 0], trajectories[:, -1]], 1)  # (K, 2, dim)
+    dist = sdf(ends)
+    if bool((dist > 0).all()):
+        return
+    k, e = (int(v) for v in torch.nonzero(dist <= 0)[0])
+    where = "start" if e == 0 else "end"
+    point = [round(float(v), 4) for v in ends[k, e]]
+    raise UserInputError(
+        f"an obstacle covers the {where} of demonstration {k} at {point} {units}".rstrip()
+        + f" (distance {float(dist[k, e]):.3g}); a movement cannot {where} inside an obstacle:"
+        " move or shrink that obstacle (scene.obstacles)."
+    )

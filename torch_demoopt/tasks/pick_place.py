@@ -43,6 +43,7 @@ from torch_demoopt.distributions.fit import fit_trajectory_gaussian
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.scene import GridSDF, Scene
+from torch_demoopt.scene.scene import check_start_and_goal
 from torch_demoopt.tasks.letter import (
     DEFAULT_GRID_RESOLUTION,
     _as_config,
@@ -243,6 +244,7 @@ def build_pick_place_problem(cfg) -> PickPlaceProblem:
     boxes = [_vector3(b, f"task.boxes[{i}]") for i, b in enumerate(cfg.task.boxes or DEFAULT_BOXES)]
     goals = torch.tensor(boxes, dtype=dtype, device=device)  # (B, 3)
     scene, sdf = build_scene(cfg.scene, demos.positions, dtype, device)
+    check_start_and_goal(sdf, demos.positions, "m")
     reward_fn = ObstacleReward(sdf, cfg.scene.safety_radius, cfg.scene.obstacle_weight)
     names = [f"box_{i + 1}" for i in range(len(boxes))]
     return PickPlaceProblem(demos, demo_dist, scene, reward_fn, sdf, goals, names)
