@@ -6,6 +6,12 @@ field -> per-step obstacle reward (eq. 3.2). The optimiser itself is not called 
 
 Everything lives in task space: the demos are positions of dimension D = 2 or 3 and the
 obstacles are given in the same units and axes.
+
+Besides files and LASA shapes, ``task.demos`` may name one of the thesis' toy sets
+(section 3.2), ``synthetic:smooth_1d`` or ``synthetic:half_smooth_half_rough`` (optionally
+``:<K>`` demos, default 10), drawn with ``task.demo_seed``: 1-D curves lifted to the
+(phase, y) plane of the thesis' figures, so that obstacles are discs or boxes there
+(torch_demoopt/demos/toy.py).
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import torch
 from torch_demoopt.config.schema import DEVICES, DTYPES, Config
 from torch_demoopt.costs.obstacle import ObstacleReward
 from torch_demoopt.demos import Demonstrations, load_demos, load_lasa
+from torch_demoopt.demos.toy import is_toy_source, load_toy
 from torch_demoopt.distributions.fit import fit_trajectory_gaussian
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
@@ -81,21 +88,24 @@ def build_letter_problem(cfg) -> LetterProblem:
 
     Args:
         cfg: `torch_demoopt.config.Config` (or the DictConfig Hydra composed from it). Read:
-            task.{shape, demos, points, regularization}, scene.*, dtype, device.
+            task.{shape, demos, points, demo_seed (toy sets), regularization}, scene.*,
+            dtype, device.
 
     Returns:
         `LetterProblem` (demos, demo_dist, scene, reward_fn, sdf), all in cfg.dtype on
         cfg.device.
 
     Raises:
-        UserInputError: unknown shape, bad demo file, demos not 2-D/3-D, bad obstacles,
+        UserInputError: unknown shape, bad demo file or toy set, demos not 2-D/3-D, bad obstacles,
             bad safety radius / weight / grid settings, unsupported dtype or device.
     """
     cfg = _as_config(cfg)
     dtype, device = resolve_dtype(cfg.dtype), resolve_device(cfg.device)
     task, sc = cfg.task, cfg.scene
 
-    if task.demos:
+    if is_toy_source(task.demos):
+        demos = load_toy(task.demos, task.points, task.demo_seed)
+    elif task.demos:
         demos = load_demos(task.demos, task.points)
     else:
         demos = load_lasa(task.shape, task.points)
