@@ -196,3 +196,37 @@ def test_default_scene_obstacle_sits_on_the_demo_mean():
     torch.testing.assert_close(sdf(dist.mean), scene.analytic_sdf(dist.mean), rtol=0, atol=0.3)
     assert reward_fn(dist.mean[None]).shape == (1, 41)
     assert float(reward_fn(dist.mean[None])[0, 15]) < 0  # the obstacle sits on the mean
+
+
+def test_obstacle_over_the_start_is_a_clear_error(tmp_path):
+    """The heee demos start near (-32, 21) mm: an obstacle there cannot be avoided."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    run_dir = tmp_path / "run"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(repo / "experiments" / "optimize.py"),
+            "task=letter",
+            "scene=letter_default",
+            "task.points=15",
+            "optimizer.iterations=2",
+            "optimizer.samples=40",
+            "window.size=5",
+            "scene.grid_resolution=48",
+            "logger.progress=false",
+            "scene.obstacles=[{kind: circle, center: [-32.0, 21.0], radius: 6}]",
+            f"hydra.run.dir={run_dir}",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=repo,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "covers the start" in proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
+    assert not (run_dir / "result.pt").exists()

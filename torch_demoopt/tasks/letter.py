@@ -29,6 +29,7 @@ from torch_demoopt.distributions.fit import fit_trajectory_gaussian
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.scene import GridSDF, Scene
+from torch_demoopt.scene.scene import check_start_and_goal
 
 __all__ = ["DEFAULT_GRID_RESOLUTION", "LetterProblem", "build_letter_problem", "resolve_device"]
 
@@ -129,5 +130,6 @@ def build_letter_problem(cfg) -> LetterProblem:
     if resolution is None:
         resolution = DEFAULT_GRID_RESOLUTION[demos.D]
     sdf = scene.grid_sdf(lower, upper, resolution, dtype=dtype, device=device)
+    check_start_and_goal(sdf, demos.positions, demos.units)
     reward_fn = ObstacleReward(sdf, sc.safety_radius, sc.obstacle_weight)
     return LetterProblem(demos, demo_dist, scene, reward_fn, sdf)
