@@ -25,6 +25,7 @@ def test_the_notebooks_are_there():
     for want in (
         "01_quickstart_letters.ipynb",
         "02_promp_conditioning.ipynb",
+        "03_kuka_joint_space.ipynb",
         "04_reading_a_sweep.ipynb",
     ):
         assert want in names
