@@ -4,6 +4,8 @@
 #
 # Default job: pick-and-place (seed 4.3), setting D, ProMP conditioned on box 4.
 # The letter task: `task=letter` (it selects scene=letter_default and window=default).
+# A robot: `robot=planar_2link` (letters) | kuka_iiwa14 | urdf (pick_place), optimised in
+# task space and mapped to joints by IK (space=task) or in joint space (space=joint).
 # `window` and `scene` come before `task` so that a task can select its own defaults.
 defaults:
   - base_config
@@ -12,10 +14,13 @@ defaults:
   - merge: default
   - logger: default
   - promp: default
+  - robot: none
   - scene: pick_place_d
   - task: pick_place
   - _self_
 
+space: task      # task | joint (joint needs a robot)
+method: reps     # reps (this method) | stomp (the baseline; its parameters: stomp.*)
 seed: 0
 dtype: float64   # float64 | float32
 device: cpu      # cpu | cuda | auto

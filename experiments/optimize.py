@@ -6,6 +6,10 @@
     python experiments/optimize.py task=letter task.shape=Worm \
         'scene.obstacles=[{kind: circle, center: [-20, 5], radius: 3}]' optimizer.B=1.0
     python experiments/optimize.py -m task=letter window.size=3,11,21,41 optimizer.B=0.1,1,10
+    python experiments/optimize.py task=letter scene=letter_default robot=planar_2link space=joint
+    python experiments/optimize.py task=pick_place scene=pick_place_d robot=kuka_iiwa14 space=joint
+    python experiments/optimize.py task=pick_place robot=urdf robot.urdf=arm.urdf robot.ee_link=tcp
+    python experiments/optimize.py method=stomp task=letter
     tensorboard --logdir outputs/
 
 Pipeline: task (demos -> d, scene, reward; torch_demoopt/tasks) -> modified REPS over
@@ -24,6 +28,25 @@ outputs/multirun/.../<num>_<overrides>/):
 
 Every file is written atomically, and result.pt / metrics.json only after everything else
 succeeded, so a run directory with a metrics.json is a complete run.
+
+With a robot (``robot=planar_2link | kuka_iiwa14 | urdf``, torch_demoopt/tasks/joint.py):
+
+- ``space=task`` (default): as above, then the optimised distribution's mean and
+  ``robot.ik_samples`` samples are mapped to joints by IK (seed Fig. 3.18); metrics.json
+  adds the keys `TASK_IK_KEYS` (IK errors, whole-arm collision of the IK'd trajectories),
+  result.pt ``extra["robot"]`` the robot and the IK'd mean, and ``arm.gif`` shows the arm
+  following the IK'd mean.
+- ``space=joint``: the demos are mapped to joints by IK, and the joint trajectories are
+  optimised with every collision sphere of the arm in the reward, rollouts cut at the
+  joint limits (seed Fig. 3.19). metrics.json holds `JOINT_METRIC_KEYS` (whole-arm
+  collision, joint limits, IK error, ee_* end-effector metrics; with goals "conditioned":
+  the joint-space ProMP conditioned on the IK of each goal, `JOINT_CONDITIONED_KEYS`);
+  result.pt the distributions over *normalised* joint trajectories (as optimised) and in
+  ``extra["robot"]`` the normalisation, the joint-space demos and the final distribution in
+  rad; figures demos, dofs (rad), ee_paths, curves (+ promp_dofs, views) and ``arm.gif``.
+
+``method=stomp`` runs the STOMP baseline on the task's problem instead
+(torch_demoopt/tasks/stomp_run.py), in task space.
 
 Errors a user can fix (bad value, missing file, impossible setting) print one line
 ``error: ...`` on stderr and exit with code 2, without a traceback; set
@@ -71,6 +94,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Run one job; returns the metrics. Writes the outputs listed in the module docstring."""
     import torch
 
+    from torch_demoopt.config.schema import check_choices
     from torch_demoopt.io import save_result, write_json
     from torch_demoopt.metrics import compute_metrics, obstacle_cost
     from torch_demoopt.optim.optimize import optimize
@@ -80,11 +104,34 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     torch.set_num_threads(_threads())
     conf = OmegaConf.to_object(cfg)  # schema dataclasses: what the library takes
     config_dict = OmegaConf.to_container(cfg, resolve=True)
+    check_choices(conf)
     if conf.task.name not in TASKS:
         raise UserInputError(
             f"task.name={conf.task.name!r} is unknown; choose one of {list(TASKS)}."
         )
+    if conf.method == "stomp" and conf.space == "joint":
+        raise UserInputError(
+            "method=stomp runs in task space only; drop space=joint (or use method=reps)."
+        )
     problem = TASKS[conf.task.name](conf)
+    if conf.method == "stomp":
+        try:
+            from torch_demoopt.tasks.stomp_run import run_stomp
+        except ModuleNotFoundError as e:
+            if e.name != "torch_demoopt.tasks.stomp_run":
+                raise
+            raise UserInputError(
+                "method=stomp needs torch_demoopt/tasks/stomp_run.py, which this installation "
+                "does not have yet; use method=reps."
+            ) from None
+        return run_stomp(conf, problem, run_dir, config_dict)
+    setup = None
+    if conf.robot.name != "none":
+        from torch_demoopt.tasks.joint import build_robot
+
+        setup = build_robot(conf, problem.demos.D)
+    if conf.space == "joint":
+        return run_joint(conf, problem, setup, run_dir, config_dict)
     if getattr(problem, "goals", None) is not None and conf.promp.enabled:
         from torch_demoopt.promp.pipeline import check_goal_ids
 
@@ -123,6 +170,9 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             result=result,
             generator=torch.Generator(device=device).manual_seed(conf.seed + 1),
         )
+        arm = None
+        if setup is not None:
+            arm = task_space_robot(conf, setup, result, sdf, metrics, device)
         for w in metrics["warnings"]:
             log.warning(w)
 
@@ -145,18 +195,21 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             for name, fig in figs.items():
                 tb.log_figure(f"figures/{name}", fig)
             save_figures(run_dir, figs)
+            if arm is not None:
+                _save_arm_gif(run_dir, setup, arm.mean.q[0], problem, "arm following the IK'd mean")
         tb.log_hparams(config_dict, {**metrics, **_flat_conditioned(metrics)})
         tb.flush()
 
-        extra = {
-            "demonstrations": {
-                "positions": problem.demos.positions,
-                "names": problem.demos.names,
-                "dof_names": problem.demos.dof_names,
-                "units": problem.demos.units,
-                "source": problem.demos.source,
-            },
-        }
+        extra = {"demonstrations": _demos_dict(problem.demos)}
+        if arm is not None:
+            extra["robot"] = {
+                **setup.state_dict(),
+                "space": "task",
+                "ik_mean_q": arm.mean.q[0],
+                "ik_mean_residual": arm.mean.residual[0],
+                "ik_samples_q": arm.samples.q,
+                "ik_samples_residual": arm.samples.residual,
+            }
         if stage is not None:
             extra["promp"] = stage.state_dict()
         # last, and only now: a run dir with these two files is a complete run
@@ -165,6 +218,193 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     finally:
         tb.close()
     return metrics
+
+
+def _demos_dict(demos) -> dict:
+    return {
+        "positions": demos.positions,
+        "names": demos.names,
+        "dof_names": demos.dof_names,
+        "units": demos.units,
+        "source": demos.source,
+    }
+
+
+def _save_arm_gif(run_dir: Path, setup, q, problem, title: str) -> None:
+    """``arm.gif``: the arm following joint trajectory q (T, D) [rad] (cut at the limits)."""
+    from torch_demoopt.costs.joint_limits import clip_to_limits
+    from torch_demoopt.tasks.joint import link_points
+    from torch_demoopt.viz.animation import animate_arm, save_gif
+
+    lo, hi = setup.limits
+    links = link_points(setup, clip_to_limits(q.detach(), lo.to(q), hi.to(q)))  # (T, L, dim)
+    anim = animate_arm(
+        links, problem.scene, problem.sdf, problem.demos.positions, title=f"{setup.name}: {title}"
+    )
+    save_gif(anim, run_dir / "arm.gif")
+
+
+def task_space_robot(conf, setup, result, sdf, metrics: dict, device):
+    """Space=task with a robot: IK of the optimised mean and samples (seed Fig. 3.18); adds
+    `TASK_IK_KEYS` to ``metrics`` (after the task-space keys). Returns the `TaskToJoint`."""
+    import torch
+
+    from torch_demoopt.tasks.joint import map_task_result
+
+    g = torch.Generator(device=device).manual_seed(conf.seed + 5)
+    mapped, robot_metrics = map_task_result(conf, setup, result.final, sdf, g)
+    metrics["warnings"].extend(robot_metrics.pop("warnings", []))
+    metrics.update(robot_metrics)
+    log.info(
+        "task space + IK: ik_max_error=%.3g, arm_collision_free_rate=%s",
+        robot_metrics["ik_max_error"] or 0.0,
+        robot_metrics["arm_collision_free_rate"],
+    )
+    return mapped
+
+
+def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> dict:
+    """Space=joint: IK of the demos, whole-arm optimisation of the joint trajectories, joint
+    metrics, figures and ``arm.gif``; writes the run directory like `run`."""
+    import torch
+
+    from torch_demoopt.costs.joint_limits import clip_to_limits
+    from torch_demoopt.io import save_result, write_json
+    from torch_demoopt.metrics import joint_metrics, robot_obstacle_cost
+    from torch_demoopt.optim.optimize import optimize
+    from torch_demoopt.tasks.joint import build_joint_task
+    from torch_demoopt.tracking import TensorBoardLogger
+
+    jt = build_joint_task(conf, task_problem, setup)
+    prob = jt.joint
+    goals = jt.goals
+    if goals is not None and conf.promp.enabled:
+        from torch_demoopt.promp.pipeline import check_goal_ids
+
+        conf.promp.validate()
+        check_goal_ids(conf.promp.condition_on, goals.shape[0])
+    eps = conf.scene.safety_radius
+    device = prob.demo_dist.mean.device
+    T = prob.demo_dist.T  # noqa: N806
+    sdf_base = prob.base.sdf_in_base(task_problem.sdf)
+    log.info(
+        "joint space: %s, %d joints, %d collision spheres, IK of the demos: max error %.3g",
+        setup.name,
+        prob.D,
+        len(prob.spheres),
+        prob.ik.max_residual,
+    )
+
+    tb = TensorBoardLogger(run_dir, conf.logger.tensorboard)
+    costs: list[float] = []
+
+    def callback(iteration: int, stats: dict, samples) -> None:
+        cost = robot_obstacle_cost(prob.to_joint(samples), prob.spheres, sdf_base, eps, T)
+        costs.append(cost)
+        tb.log_scalars(iteration, {**stats, "cost/obstacle": cost})
+
+    try:
+        result = optimize(
+            prob.demo_dist,
+            prob.reward_fn,
+            conf.optimizer,
+            conf.window,
+            conf.merge,
+            generator=torch.Generator(device=device).manual_seed(conf.seed),
+            callback=callback,
+            progress=conf.logger.progress,
+            project=prob.project,
+        )
+        result.history["cost/obstacle"] = torch.tensor(costs, dtype=torch.float64)
+        metrics = joint_metrics(
+            prob,
+            result.final,
+            result,
+            task_problem.demo_dist,
+            window_size=result.windows.T,
+            generator=torch.Generator(device=device).manual_seed(conf.seed + 1),
+        )
+        stage = None
+        if goals is not None and conf.promp.enabled:
+            stage = joint_promp_stage(conf, jt, result, metrics, tb, device)
+        for w in metrics["warnings"]:
+            log.warning(w)
+
+        final_q = prob.joint_distribution(result.final)
+        if conf.logger.figures:
+            from torch_demoopt.viz import save_figures
+            from torch_demoopt.viz.figures import make_joint_figures, make_joint_promp_figures
+
+            g = torch.Generator(device=device).manual_seed(conf.seed + 2)
+            figs = make_joint_figures(
+                task_problem.demos, result, prob, task_problem, result.final.sample(100, g), goals
+            )
+            if stage is not None:
+                g = torch.Generator(device=device).manual_seed(conf.seed + 4)
+                figs.update(make_joint_promp_figures(task_problem.demos, stage, prob, T, g))
+            for name, fig in figs.items():
+                tb.log_figure(f"figures/{name}", fig)
+            save_figures(run_dir, figs)
+            _save_arm_gif(
+                run_dir, setup, final_q.mean, task_problem, "optimised mean (joint space)"
+            )
+        tb.log_hparams(config_dict, {**metrics, **_flat_conditioned(metrics)})
+        tb.flush()
+
+        extra = {
+            "demonstrations": _demos_dict(task_problem.demos),
+            "robot": {
+                **setup.state_dict(),
+                "space": "joint",
+                "normalization": {
+                    "scale": prob.normalization.scale,
+                    "offset": prob.normalization.offset,
+                },
+                "demos_joint": prob.demos_joint,
+                "ik_residual": prob.ik.residual,
+                "final_joint": {"mean": final_q.mean, "covariance": final_q.covariance},
+                "demos_joint_dist": {
+                    "mean": prob.demo_dist_joint.mean,
+                    "covariance": prob.demo_dist_joint.covariance,
+                },
+                "mean_ee_path": prob.to_task_space(result.final.mean),
+                "mean_q_cut": clip_to_limits(final_q.mean, prob.lower, prob.upper),
+            },
+        }
+        if stage is not None:
+            extra["promp"] = stage.state_dict()
+        save_result(run_dir / "result.pt", result, config_dict, metrics, extra)
+        write_json(run_dir / "metrics.json", metrics)
+    finally:
+        tb.close()
+    return metrics
+
+
+def joint_promp_stage(conf, jt, result, metrics: dict, tb, device):
+    """The ProMP stage in joint space (`tasks.joint.joint_promp_stage`); adds
+    ``metrics["conditioned"]`` and logs it. Returns the `ProMPStage`."""
+    import torch
+
+    from torch_demoopt.tasks.joint import joint_promp_stage as stage_fn
+
+    g = torch.Generator(device=device).manual_seed(conf.seed + 3)
+    stage, cond = stage_fn(conf, jt, result.final, g)
+    for key, m in cond.items():
+        for w in m.get("warnings", []):
+            log.warning("%s: %s", key, w)
+    metrics["conditioned"] = cond
+    tb.log_scalars(0, {k.replace(".", "/"): v for k, v in _flat_conditioned(metrics).items()})
+    log.info(
+        "joint-space conditioning: %.3f ms per query; %s",
+        1e3 * stage.condition_seconds,
+        "; ".join(
+            f"{k}: collision_free={m['collision_free_rate']}, "
+            f"ee_goal_error={m['ee_goal_error']:.2g} m"
+            for k, m in cond.items()
+            if m["ee_goal_error"] is not None
+        ),
+    )
+    return stage
 
 
 def promp_stage(conf, problem, result, metrics: dict, tb, device):
@@ -252,7 +492,7 @@ def main(cfg: DictConfig) -> None:
         "status",
         "optimize_seconds",
     )
-    log.info("%s -> %s", ", ".join(f"{k}={metrics[k]}" for k in keys), run_dir)
+    log.info("%s -> %s", ", ".join(f"{k}={metrics.get(k)}" for k in keys), run_dir)
 
 
 if __name__ == "__main__":

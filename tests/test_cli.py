@@ -156,6 +156,13 @@ def compose(overrides):
         return hydra_compose("config", overrides=overrides)
 
 
+def test_robot_defaults_keep_task_space():
+    cfg = compose(["task=letter"])
+    assert cfg.robot.name == "none" and cfg.space == "task" and cfg.method == "reps"
+    cfg = compose(["task=letter", "robot=planar_2link", "space=joint"])
+    assert cfg.robot.name == "planar_2link" and cfg.robot.l1 == 100.0
+
+
 @pytest.mark.parametrize("size, want", [("11", "11"), ("3/15", "3/15"), ("0.2", "0.2")])
 def test_window_size_accepts_ints_and_fractions(size, want):
     assert compose([f"window.size={size}"]).window.size == want
@@ -169,6 +176,9 @@ def test_window_size_accepts_ints_and_fractions(size, want):
         "optimizer.B=abc",
         "scene.safety_radus=1",
         "logger.progress=maybe",
+        "robot=bogus",  # no such robot config
+        "robot.sphere_radus=1",
+        "stomp.rolouts=5",
     ],
 )
 def test_config_typos_fail_at_composition(override):

@@ -36,6 +36,45 @@ the same goal, d_g, both as trajectory Gaussians at the T steps (eq. 2.15, with 
   and the projection's error).
 - ``end_std``: sqrt of the trace of p_g's covariance at z_g [world units], the remaining
   spread at the goal.
+
+Joint space (``space=joint``, `joint_metrics`, keys `JOINT_METRIC_KEYS`): q is the final
+distribution in joint angles [rad] (the optimiser's normalised one mapped back, exact),
+d the demos' joint-space distribution (IK of the demos), d_x the task-space one; samples
+of q are cut at the joint limits where the robot is evaluated, as they would be executed.
+
+- ``collision_free_rate`` / ``safety_free_rate``: fraction of samples for which *every
+  sphere of every link* keeps a surface distance > 0 / > eps at *every* step (whole arm).
+- ``joint_limit_rate``: fraction of uncut samples within the joint limits at every step
+  and joint.
+- ``ik_max_error``: largest IK position error of a demonstration point [world units].
+- ``kl_to_demos``, ``kl_to_demos_initial``: KL(q || d), KL(initial || d) in joint space
+  [nats] (equal to the optimiser's in normalised units: KL is invariant under the map).
+- ``mean_max_deviation``: max_t ||mu_q(t) - mu_d(t)|| [rad]; ``variance_ratio_far``,
+  ``jerk_ratio``: as above, per joint; a step is near when some sphere of the arm at the
+  demos' mean configuration is within eps of an obstacle.
+- ``ee_*``: the task metrics of the end effector (forward kinematics of the samples),
+  against d_x: ``ee_collision_free_rate`` / ``ee_safety_free_rate`` (the end-effector
+  point alone, as in task space), ``ee_mean_max_deviation`` [world units] (the end
+  effector of the mean configuration against the demos' mean path),
+  ``ee_variance_ratio_far`` (sample variance of the end effector over d_x's variance, near
+  = the task-space rule), ``ee_jerk_ratio``, ``ee_end_error`` ||ee(mu_q(T-1)) - mu_dx(T-1)||
+  [world units].
+- the optimisation entries and ``warnings`` as above.
+
+Conditioned in joint space (`joint_conditioned_metrics`, `JOINT_CONDITIONED_KEYS`): the
+joint-space ProMP conditioned on its end effector reaching goal g at z_g
+(`tasks.joint.condition_on_end_effector`): whole-arm ``collision_free_rate`` /
+``safety_free_rate``, ``joint_limit_rate``, ``ee_goal_error`` = ||ee(mean of p_g at z_g) -
+g|| [world units], ``kl_to_demos`` (against the demos' joint ProMP conditioned the same
+way), ``end_std`` [rad].
+
+Task space with a robot (`task_ik_metrics`, keys `TASK_IK_KEYS`, added to the task-space
+keys): the optimised distribution's mean and ``robot.ik_samples`` samples mapped to joints
+by IK (seed Fig. 3.18): ``ik_max_error`` (largest IK error over all of them [world units]),
+``ik_mean_max_error`` (of the mean), ``ik_reachable_rate`` (samples IK reaches within
+robot.max_ik_residual at every step), ``arm_collision_free_rate`` /
+``arm_safety_free_rate`` (whole arm, IK'd samples), ``arm_mean_collision_free`` (1.0 when
+the whole arm following the IK'd mean is collision-free, else 0.0).
 """
 
 from __future__ import annotations
@@ -46,17 +85,26 @@ from collections.abc import Callable
 import torch
 from torch import Tensor
 
+from torch_demoopt.costs.joint_limits import clip_to_limits, joint_limit_rate
 from torch_demoopt.costs.obstacle import collision_free
+from torch_demoopt.costs.robot_obstacle import robot_clearance, robot_collision_free
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 
 __all__ = [
     "CONDITIONED_KEYS",
+    "JOINT_CONDITIONED_KEYS",
+    "JOINT_METRIC_KEYS",
     "METRIC_KEYS",
+    "TASK_IK_KEYS",
     "compute_metrics",
     "conditioned_metrics",
     "far_steps",
+    "joint_conditioned_metrics",
+    "joint_metrics",
     "mean_squared_jerk",
     "obstacle_cost",
+    "robot_obstacle_cost",
+    "task_ik_metrics",
 ]
 
 METRIC_KEYS = (
@@ -81,6 +129,48 @@ CONDITIONED_KEYS = (
     "goal_error",
     "kl_to_demos",
     "end_std",
+)
+
+JOINT_METRIC_KEYS = (
+    "collision_free_rate",
+    "safety_free_rate",
+    "joint_limit_rate",
+    "ik_max_error",
+    "kl_to_demos",
+    "kl_to_demos_initial",
+    "mean_max_deviation",
+    "variance_ratio_far",
+    "jerk_ratio",
+    "ee_collision_free_rate",
+    "ee_safety_free_rate",
+    "ee_mean_max_deviation",
+    "ee_variance_ratio_far",
+    "ee_jerk_ratio",
+    "ee_end_error",
+    "optimize_seconds",
+    "iterations",
+    "converged",
+    "status",
+    "merge_repaired",
+    "warnings",
+)
+
+JOINT_CONDITIONED_KEYS = (
+    "collision_free_rate",
+    "safety_free_rate",
+    "joint_limit_rate",
+    "ee_goal_error",
+    "kl_to_demos",
+    "end_std",
+)
+
+TASK_IK_KEYS = (
+    "ik_max_error",
+    "ik_mean_max_error",
+    "ik_reachable_rate",
+    "arm_collision_free_rate",
+    "arm_safety_free_rate",
+    "arm_mean_collision_free",
 )
 
 
@@ -268,6 +358,231 @@ def conditioned_metrics(
             "end_std": var_g[0].sum().sqrt(),
         }
     res = {k: _finite_or_none(k, out[k], warns) for k in CONDITIONED_KEYS}
+    if warns:
+        res["warnings"] = warns
+    return res
+
+
+# ------------------------------------------------------------------------ robots
+
+
+def robot_obstacle_cost(
+    q: Tensor,
+    spheres,
+    sdf: Callable[[Tensor], Tensor],
+    safety_radius: float,
+    T: int | None = None,  # noqa: N803
+) -> float:
+    """Whole-arm eq.-3.2 cost, sum over steps and spheres of max(eps - d_p, 0), mean over
+    samples (`obstacle_cost` with every sphere of the arm in place of the point).
+
+    Args:
+        q: (N, T, D) joint trajectories [rad] (cut at the limits), or (W, N, S, D) window
+            samples of independently optimised windows.
+        spheres: the arm's `RobotSpheres`.
+        sdf: signed distance in the robot's base frame, (..., dim) -> (...) [world units].
+        safety_radius: eps [world units].
+        T: trajectory length, needed for window samples.
+    """
+    with torch.no_grad():
+        d = robot_clearance(q, spheres, sdf)  # (..., T, P)
+        c = (safety_radius - d).clamp(min=0).sum((-1, -2))  # (N,) or (W, N)
+        if q.dim() == 4:
+            if T is None:
+                raise ValueError("robot_obstacle_cost of window samples needs T")
+            W, _, S, _ = q.shape  # noqa: N806
+            return float(c.mean(1).sum() * T / (W * S))
+        return float(c.mean())
+
+
+def _near_steps_arm(q_mean: Tensor, spheres, sdf_base, eps: float) -> Tensor:
+    """(T,) True where some sphere at the configuration q_mean[t] is within eps."""
+    return (robot_clearance(q_mean, spheres, sdf_base) <= eps).any(-1)
+
+
+def _ratio_far(var_q: Tensor, var_d: Tensor, near: Tensor, S: int):  # noqa: N803
+    far = far_steps(near, int(S))
+    if not bool(far.any()):
+        return None
+    return (var_q / var_d)[far].mean()
+
+
+def joint_metrics(
+    problem,
+    final: TrajectoryGaussian,
+    result,
+    task_demos: TrajectoryGaussian,
+    window_size: int,
+    generator: torch.Generator | None = None,
+    n_samples: int = 1000,
+) -> dict:
+    """Metrics of a joint-space optimisation (`JOINT_METRIC_KEYS`, module docstring).
+
+    Args:
+        problem: the `JointSpaceProblem` (robot, spheres, base, normalisation, limits, sdf,
+            demos_task, ik, demo_dist_joint).
+        final: the optimised distribution over *normalised* trajectories, mean (T, D)
+            (``result.final``).
+        result: the `OptimizationResult` (initial, demos, seconds, iterations, status, merge).
+        task_demos: d_x, the task-space demo distribution, mean (T, dim) [world units].
+        window_size: S [time steps].
+        generator: randomness of the samples (q, then d, then d_x).
+        n_samples: samples drawn from each distribution.
+    """
+    from torch_demoopt.robots.joint_space import end_effector_positions
+
+    warns: list[str] = []
+    out: dict = {}
+    base, spheres = problem.base, problem.spheres
+    sdf_base = base.sdf_in_base(problem.sdf)
+    eps = float(problem.obstacle_reward.safety_radius)
+    lo, hi = problem.lower, problem.upper
+    with torch.no_grad():
+        q_dist = problem.joint_distribution(final)  # [rad]
+        d_joint = problem.demo_dist_joint
+        u = final.sample(n_samples, generator)  # (n, T, D) normalised
+        q_raw = problem.normalization.to_joint(u)
+        q = clip_to_limits(q_raw, lo, hi)
+        out["collision_free_rate"] = robot_collision_free(q, spheres, sdf_base).double().mean()
+        out["safety_free_rate"] = (
+            robot_collision_free(q, spheres, sdf_base, margin=eps).double().mean()
+        )
+        out["joint_limit_rate"] = joint_limit_rate(q_raw, lo, hi)
+        out["ik_max_error"] = problem.ik.max_residual
+        out["kl_to_demos"] = final.kl(result.demos)
+        out["kl_to_demos_initial"] = result.initial.kl(result.demos)
+        out["mean_max_deviation"] = (q_dist.mean - d_joint.mean).norm(dim=-1).amax()
+        q_demo_mean = clip_to_limits(d_joint.mean, lo, hi)
+        near = _near_steps_arm(q_demo_mean, spheres, sdf_base, eps)
+        out["variance_ratio_far"] = _ratio_far(q_dist.variance, d_joint.variance, near, window_size)
+        if out["variance_ratio_far"] is None:
+            warns.append(
+                f"variance_ratio_far is null: no time step is more than 2 x {window_size} "
+                "steps away from the steps where the arm at the demos' mean is within "
+                "safety_radius"
+            )
+        y = None
+        if final.T >= 4:
+            y = clip_to_limits(d_joint.sample(n_samples, generator), lo, hi)
+            out["jerk_ratio"] = mean_squared_jerk(q) / mean_squared_jerk(y)
+        else:
+            out["jerk_ratio"] = None
+            warns.append(f"jerk_ratio is null: T={final.T} < 4 has no third difference")
+
+        ee = base.to_world(end_effector_positions(problem.robot, q))  # (n, T, dim)
+        sdf = problem.sdf
+        out["ee_collision_free_rate"] = collision_free(ee, sdf, 0.0).double().mean()
+        out["ee_safety_free_rate"] = collision_free(ee, sdf, eps).double().mean()
+        ee_mean = problem.to_task_space(final.mean)  # (T, dim), cut at the limits
+        out["ee_mean_max_deviation"] = (ee_mean - task_demos.mean).norm(dim=-1).amax()
+        near_x = sdf(task_demos.mean) <= eps
+        var_ee = ee.var(0, unbiased=True)  # (T, dim)
+        out["ee_variance_ratio_far"] = _ratio_far(var_ee, task_demos.variance, near_x, window_size)
+        if out["ee_variance_ratio_far"] is None:
+            warns.append("ee_variance_ratio_far is null: no time step is far from the obstacles")
+        if final.T >= 4:
+            yx = task_demos.sample(n_samples, generator)
+            out["ee_jerk_ratio"] = mean_squared_jerk(ee) / mean_squared_jerk(yx)
+        else:
+            out["ee_jerk_ratio"] = None
+        out["ee_end_error"] = (ee_mean[-1] - task_demos.mean[-1]).norm()
+
+    for key in JOINT_METRIC_KEYS[: JOINT_METRIC_KEYS.index("optimize_seconds")]:
+        out[key] = _finite_or_none(key, out[key], warns)
+    out["optimize_seconds"] = _finite_or_none("optimize_seconds", result.seconds, warns)
+    out["iterations"] = int(result.iterations)
+    out["status"] = str(result.status)
+    out["converged"] = out["status"] == "converged"
+    out["merge_repaired"] = bool(result.merge.repaired)
+    out["warnings"] = warns
+    return {k: out[k] for k in JOINT_METRIC_KEYS}
+
+
+def joint_conditioned_metrics(
+    problem,
+    conditioned,
+    reference,
+    goal: Tensor,
+    T: int,  # noqa: N803
+    generator: torch.Generator | None = None,
+    n_samples: int = 1000,
+    phase: float = 1.0,
+) -> dict:
+    """Metrics of one joint-space ProMP conditioned on a goal configuration (module
+    docstring, `JOINT_CONDITIONED_KEYS`).
+
+    Args:
+        problem: the `JointSpaceProblem`.
+        conditioned: p_g, the optimised joint-space ProMP conditioned on the goal (`ProMP`).
+        reference: the demos' joint-space ProMP conditioned on the same, or None.
+        goal: (dim,) the task-space goal [world units].
+        T: time steps at which p_g is evaluated.
+        generator: randomness of the samples.
+        n_samples: samples drawn from p_g.
+        phase: phase at which the goal was observed.
+    """
+    from torch_demoopt.promp.pipeline import trajectory_gaussian
+    from torch_demoopt.robots.joint_space import end_effector_positions
+
+    warns: list[str] = []
+    base, spheres = problem.base, problem.spheres
+    sdf_base = base.sdf_in_base(problem.sdf)
+    eps = float(problem.obstacle_reward.safety_radius)
+    lo, hi = problem.lower, problem.upper
+    with torch.no_grad():
+        p = trajectory_gaussian(conditioned, T)
+        q_raw = p.sample(n_samples, generator)  # (n, T, D) [rad]
+        q = clip_to_limits(q_raw, lo, hi)
+        z = torch.tensor([float(phase)], dtype=conditioned.dtype, device=conditioned.device)
+        mean_g, var_g = conditioned.marginals(z)  # (1, D) each
+        ee_g = base.to_world(end_effector_positions(problem.robot, clip_to_limits(mean_g, lo, hi)))
+        g = torch.as_tensor(goal, dtype=ee_g.dtype, device=ee_g.device)
+        out = {
+            "collision_free_rate": robot_collision_free(q, spheres, sdf_base).double().mean(),
+            "safety_free_rate": robot_collision_free(q, spheres, sdf_base, margin=eps)
+            .double()
+            .mean(),
+            "joint_limit_rate": joint_limit_rate(q_raw, lo, hi),
+            "ee_goal_error": (ee_g[0] - g).norm(),
+            "kl_to_demos": None if reference is None else p.kl(trajectory_gaussian(reference, T)),
+            "end_std": var_g[0].sum().sqrt(),
+        }
+    res = {k: _finite_or_none(k, out[k], warns) for k in JOINT_CONDITIONED_KEYS}
+    if warns:
+        res["warnings"] = warns
+    return res
+
+
+def task_ik_metrics(
+    mapped,
+    spheres,
+    sdf_base: Callable[[Tensor], Tensor],
+    safety_radius: float,
+    tol: float,
+) -> dict:
+    """Robot metrics of a task-space result mapped to joints (`TASK_IK_KEYS`).
+
+    Args:
+        mapped: `robots.TaskToJoint` (IK of the mean (1, T, D) and of samples (n, T, D)).
+        spheres: the arm's `RobotSpheres`.
+        sdf_base: signed distance in the robot's base frame [world units].
+        safety_radius: eps [world units].
+        tol: IK error up to which a point counts as reached [world units].
+    """
+    warns: list[str] = []
+    with torch.no_grad():
+        qs, qm = mapped.samples.q, mapped.mean.q
+        out = {
+            "ik_max_error": mapped.ik_max_error,
+            "ik_mean_max_error": mapped.mean.max_residual,
+            "ik_reachable_rate": mapped.reachable_rate(tol),
+            "arm_collision_free_rate": robot_collision_free(qs, spheres, sdf_base).double().mean(),
+            "arm_safety_free_rate": robot_collision_free(qs, spheres, sdf_base, safety_radius)
+            .double()
+            .mean(),
+            "arm_mean_collision_free": robot_collision_free(qm, spheres, sdf_base).double()[0],
+        }
+    res = {k: _finite_or_none(k, out[k], warns) for k in TASK_IK_KEYS}
     if warns:
         res["warnings"] = warns
     return res

@@ -5,11 +5,12 @@ or a value of the wrong type (``optimizer.B=abc``) fails when Hydra composes the
 before anything runs. The values live in ``conf/<group>/<name>.yaml``, each starting with
 ``defaults: [base_<group>, _self_]`` so that the YAML is checked against the schema.
 
-The groups ``optimizer``, ``window``, ``merge`` and ``promp`` reuse the library's own
-dataclasses (`OptimizerConfig`, `WindowConfig`, `MergeConfig`, `ProMPConfig`) and
-``task.regularization`` reuses `Regularization`: `OmegaConf.to_object` of a composed config
-hands the library exactly the objects it takes, and a new library parameter is a new config
-key without any glue code.
+The groups ``optimizer``, ``window``, ``merge`` and ``promp`` and the key ``stomp`` reuse
+the library's own dataclasses (`OptimizerConfig`, `WindowConfig`, `MergeConfig`,
+`ProMPConfig`, `StompConfig`) and ``task.regularization`` reuses `Regularization`:
+`OmegaConf.to_object` of a composed config hands the library exactly the objects it takes,
+and a new library parameter is a new config key without any glue code. ``robot`` is this
+module's `RobotConfig` (tasks/joint.py reads it).
 
 Values are checked by the code that uses them (the library raises `UserInputError` naming
 the key), not here: the schema fixes names and types, the library fixes ranges.
@@ -22,7 +23,9 @@ from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
 
+from torch_demoopt.baselines.stomp import StompConfig
 from torch_demoopt.distributions.fit import Regularization
+from torch_demoopt.errors import UserInputError
 from torch_demoopt.optim.optimize import MergeConfig, OptimizerConfig, WindowConfig
 from torch_demoopt.promp.pipeline import ProMPConfig
 
@@ -31,9 +34,15 @@ __all__ = [
     "DTYPES",
     "Config",
     "LoggerConfig",
+    "METHODS",
     "ProMPConfig",
+    "ROBOTS",
+    "RobotConfig",
+    "SPACES",
     "SceneConfig",
+    "StompConfig",
     "TaskConfig",
+    "check_choices",
     "register_configs",
 ]
 
@@ -42,6 +51,9 @@ POINT_CLOUD_FILLS = ("columns", "holes", "none")
 
 DTYPES = ("float64", "float32")
 DEVICES = ("cpu", "cuda", "auto")
+ROBOTS = ("none", "planar_2link", "kuka_iiwa14", "urdf")
+SPACES = ("task", "joint")
+METHODS = ("reps", "stomp")
 
 
 @dataclass
@@ -131,6 +143,65 @@ class SceneConfig:
 
 
 @dataclass
+class RobotConfig:
+    """The robot that executes the task (seed section 3.3; see tasks/joint.py).
+
+    Lengths are in world units, the units of the demonstrations and the scene (mm for the
+    LASA letters, m for pick-and-place); angles in rad.
+
+    name: "none" (task space only), "planar_2link" (2-D letters), "kuka_iiwa14" (the
+        shipped KUKA LBR iiwa 14 URDF) or "urdf" (any serial-chain URDF: `urdf`, `ee_link`).
+    urdf: URDF file (name=urdf); null for kuka_iiwa14 (the shipped file).
+    ee_link: end-effector link of the URDF; the demonstrations are its origin's positions.
+    spheres: collision-sphere YAML (robots/spheres.py format); null: the shipped spheres
+        (kuka_iiwa14) or spheres fitted along the links (planar_2link, urdf) with
+        `sphere_radius` and `sphere_spacing`.
+    sphere_radius: radius of fitted spheres [world units].
+    sphere_spacing: largest distance between fitted sphere centres [world units]; null:
+        `sphere_radius`.
+    base: position of the robot base in the world [world units], 2 (planar) or 3
+        numbers; null: the task's standard placement (tasks/joint.py, `DEFAULT_BASES`).
+    base_rpy: orientation of the base, roll-pitch-yaw about fixed world axes [rad]
+        (URDF convention); [yaw] or [0, 0, yaw] for the planar arm; null: the task's
+        standard placement.
+    q0: nominal configuration [rad], the IK start of every demonstration's first point;
+        null: the middle of the joint limits.
+    l1, l2: link lengths of planar_2link [world units].
+    elbow: planar_2link's IK branch, "up" (q2 <= 0) or "down" (q2 >= 0).
+    normalization: per-joint normalisation of the joint-space optimisation (seed 3.3.2):
+        "demos", "limits" or "none" (robots/joint_space.py).
+    limit_margin: band inside the joint limits penalised by the joint-limit reward [rad];
+        null: no penalty (rollouts are still cut at the limits).
+    limit_weight: that penalty per step and joint at a limit.
+    self_collision_weight: weight of self-collision between non-adjacent links (0: off).
+    max_ik_residual: largest accepted IK error of a demonstration point [world units].
+    min_joint_std: variance floor of the joint-space demo distribution per joint [rad].
+    ik_samples: space=task: samples of the optimised distribution mapped to joints by IK
+        for the robot metrics (the mean is always mapped).
+    """
+
+    name: str = "none"
+    urdf: Optional[str] = None  # noqa: UP045
+    ee_link: Optional[str] = None  # noqa: UP045
+    spheres: Optional[str] = None  # noqa: UP045
+    sphere_radius: float = 0.05
+    sphere_spacing: Optional[float] = None  # noqa: UP045
+    base: Optional[list[float]] = None  # noqa: UP045
+    base_rpy: Optional[list[float]] = None  # noqa: UP045
+    q0: Optional[list[float]] = None  # noqa: UP045
+    l1: float = 1.0
+    l2: float = 1.0
+    elbow: str = "up"
+    normalization: str = "demos"
+    limit_margin: Optional[float] = 0.05  # noqa: UP045
+    limit_weight: float = 100.0
+    self_collision_weight: float = 0.0
+    max_ik_residual: float = 1e-3
+    min_joint_std: float = 0.01
+    ik_samples: int = 100
+
+
+@dataclass
 class LoggerConfig:
     """Outputs besides result.pt and metrics.json (always written).
 
@@ -149,6 +220,13 @@ class Config:
     """The whole experiment (``experiments/optimize.py``).
 
     promp: the ProMP stage, run for tasks with goals (pick_place; promp/pipeline.py).
+    robot: the robot executing the task (`RobotConfig`); "none" keeps to task space.
+    space: where the distribution is optimised: "task" (end-effector positions; with a
+        robot the result is mapped to joints by IK afterwards, seed Fig. 3.18) or "joint"
+        (IK of the demos first, optimisation of joint trajectories with whole-arm
+        collision, seed Fig. 3.19; needs a robot).
+    method: "reps" (this method) or "stomp" (the baseline, with `stomp`).
+    stomp: STOMP's parameters (`StompConfig`, baselines/stomp.py), used by method=stomp.
     seed: seeds the torch.Generator of the run (optimisation, metrics, figures).
     dtype: "float64" or "float32".
     device: "cpu", "cuda" or "auto" (cuda when available).
@@ -161,6 +239,10 @@ class Config:
     merge: MergeConfig = field(default_factory=MergeConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     promp: ProMPConfig = field(default_factory=ProMPConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    space: str = "task"
+    method: str = "reps"
+    stomp: StompConfig = field(default_factory=StompConfig)
     seed: int = 0
     dtype: str = "float64"
     device: str = "cpu"
@@ -174,7 +256,31 @@ _GROUPS = {
     "merge": MergeConfig,
     "logger": LoggerConfig,
     "promp": ProMPConfig,
+    "robot": RobotConfig,
 }
+
+
+def check_choices(cfg: Config) -> None:
+    """Check the string switches of a composed config: ``method``, ``space``, ``robot.name``
+    and their combinations.
+
+    Raises:
+        UserInputError: an unknown value (the message lists the choices), or space=joint
+            without a robot.
+    """
+    for key, value, choices in (
+        ("method", cfg.method, METHODS),
+        ("space", cfg.space, SPACES),
+        ("robot.name", cfg.robot.name, ROBOTS),
+    ):
+        if value not in choices:
+            raise UserInputError(f"{key}={value!r} is unknown; choose one of {list(choices)}.")
+    if cfg.space == "joint" and cfg.robot.name == "none":
+        raise UserInputError(
+            "space=joint needs a robot: add robot=planar_2link (2-D letters), "
+            "robot=kuka_iiwa14 (pick_place) or robot=urdf robot.urdf=<file> "
+            "robot.ee_link=<link>."
+        )
 
 
 def register_configs(cs: ConfigStore | None = None) -> None:

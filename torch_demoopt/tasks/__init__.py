@@ -3,8 +3,12 @@
 `TASKS` maps ``task.name`` to its builder; the experiment scripts dispatch through it.
 A problem may also carry ``goals`` (B, D): then the experiment runs the ProMP stage
 (torch_demoopt/promp/pipeline.py) and conditions on the goals ``promp.condition_on``.
+
+`tasks.joint` puts a robot under any of these problems (``robot.*``, ``space=joint``):
+`build_robot` and `build_joint_task` (IK of the demos, whole-arm reward).
 """
 
+from torch_demoopt.tasks.joint import JointTask, RobotSetup, build_joint_task, build_robot
 from torch_demoopt.tasks.letter import LetterProblem, build_letter_problem
 from torch_demoopt.tasks.pick_place import PickPlaceProblem, build_pick_place_problem
 
@@ -12,8 +16,12 @@ TASKS = {"letter": build_letter_problem, "pick_place": build_pick_place_problem}
 
 __all__ = [
     "TASKS",
+    "JointTask",
     "LetterProblem",
     "PickPlaceProblem",
+    "RobotSetup",
+    "build_joint_task",
     "build_letter_problem",
     "build_pick_place_problem",
+    "build_robot",
 ]

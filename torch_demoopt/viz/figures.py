@@ -11,6 +11,12 @@ front (x-z) and a top (x-y) view with the obstacles read from the grid distance 
 (front: silhouette along y; top: height of the highest occupied vertex), so scenes from
 primitives, meshes and point clouds are drawn alike.
 
+A joint-space run (a robot, ``space=joint``; `make_joint_figures`) has the demonstrations,
+the per-joint distributions (`plot_dofs` in rad, like Figs. 3.22), the end-effector paths
+of samples with the obstacles (2-D: `plot_samples`, samples red where *any sphere of the
+arm* touches an obstacle; 3-D: `plot_views`) and the curves; the arm itself is animated by
+`viz.animation`.
+
 Figures are built on `matplotlib.figure.Figure` directly (Agg canvas, no pyplot state), so
 they work headless and never open windows; every function returns the Figure.
 """
@@ -32,9 +38,12 @@ from torch_demoopt.io import atomic_path
 
 __all__ = [
     "FIGURE_NAMES",
+    "JOINT_FIGURE_NAMES",
     "PROMP_FIGURE_NAMES",
     "draw_obstacles",
     "make_figures",
+    "make_joint_figures",
+    "make_joint_promp_figures",
     "make_promp_figures",
     "plot_curves",
     "plot_demos",
@@ -47,6 +56,7 @@ __all__ = [
 
 FIGURE_NAMES = ("demos", "dofs", "samples", "curves")
 PROMP_FIGURE_NAMES = ("promp_dofs", "views")
+JOINT_FIGURE_NAMES = ("demos", "dofs", "ee_paths", "curves")
 _BLUES = ("tab:blue", "navy", "deepskyblue", "slateblue", "steelblue", "darkcyan")
 
 
@@ -191,6 +201,7 @@ def plot_samples(
     mean: Tensor | None = None,
     sdf: Callable[[Tensor], Tensor] | None = None,
     demo_mean: Tensor | None = None,
+    hit: Tensor | None = None,
 ) -> Figure:
     """Samples of a distribution with the obstacles (plane view for D = 2, 3).
 
@@ -201,11 +212,14 @@ def plot_samples(
         sdf: optional distance field; samples that touch an obstacle (sdf <= 0 at some
             step) are drawn red and counted in the title.
         demo_mean: optional (T, D) demo mean, dashed.
+        hit: optional (n,) bool, which samples collide, in place of the sdf test (e.g. the
+            whole arm of a robot whose end effector these samples are).
     """
     x = _np(samples)
     n, T, D = x.shape  # noqa: N806
-    hit = None
-    if sdf is not None:
+    if hit is not None:
+        hit = _np(torch.as_tensor(hit).double()) > 0.5
+    elif sdf is not None:
         with torch.no_grad():
             hit = _np((sdf(samples) <= 0).any(-1).double()) > 0.5  # (n,)
     colors = ["tab:red" if hit is not None and hit[i] else "tab:blue" for i in range(n)]
@@ -274,6 +288,62 @@ def make_figures(demos, result, scene=None, samples: Tensor | None = None, sdf=N
         "demos": plot_demos(demos, scene),
         "dofs": plot_dofs(result.final, result.demos, result.initial, demos.dof_names, demos.units),
         "samples": plot_samples(samples, scene, result.final.mean, sdf, result.demos.mean),
+        "curves": plot_curves(result.history),
+    }
+
+
+def make_joint_figures(
+    demos,
+    result,
+    problem,
+    task_problem,
+    samples: Tensor,
+    goals: Tensor | None = None,
+) -> dict:
+    """The figures of a joint-space run, keyed by `JOINT_FIGURE_NAMES`.
+
+    Args:
+        demos: the task's `Demonstrations` (positions (K, T, dim) [world units]).
+        result: the `OptimizationResult` (normalised joint space).
+        problem: the `JointSpaceProblem` (normalisation, robot, spheres, base, sdf).
+        task_problem: the task's problem (scene, sdf).
+        samples: (n, T, D) samples of ``result.final`` (normalised) to draw.
+        goals: optional (B, dim) goals, crosses in the 3-D views.
+    """
+    from torch_demoopt.costs.joint_limits import clip_to_limits
+    from torch_demoopt.costs.robot_obstacle import robot_collision_free
+
+    joint = problem.joint_distribution
+    q = clip_to_limits(problem.normalization.to_joint(samples), problem.lower, problem.upper)
+    with torch.no_grad():
+        hit = ~robot_collision_free(q, problem.spheres, problem.base.sdf_in_base(problem.sdf))
+        ee = problem.to_task_space(q, normalized=False)  # (n, T, dim)
+        ee_mean = problem.to_task_space(result.final.mean)
+    names = list(problem.robot.joint_names)
+    dim = ee.shape[-1]
+    if dim == 3:
+        paths = plot_views(
+            {"end effector (samples)": ee},
+            task_problem.sdf,
+            demos.positions,
+            None if goals is None else {f"goal {i + 1}": g for i, g in enumerate(goals)},
+            ee_mean,
+        )
+        paths.suptitle(
+            f"{ee.shape[0]} end-effector paths, {int(hit.sum())} with the arm touching an obstacle"
+        )
+    else:
+        paths = plot_samples(ee, task_problem.scene, ee_mean, None, demos.positions.mean(0), hit)
+        paths.suptitle(
+            f"{ee.shape[0]} end-effector paths, {int(hit.sum())} with the arm touching an "
+            "obstacle (red)"
+        )
+    return {
+        "demos": plot_demos(demos, task_problem.scene),
+        "dofs": plot_dofs(
+            joint(result.final), joint(result.demos), joint(result.initial), names, "rad"
+        ),
+        "ee_paths": paths,
         "curves": plot_curves(result.history),
     }
 
@@ -436,6 +506,48 @@ def make_promp_figures(
             demos.units,
         ),
         "views": plot_views(samples, sdf, demos.positions, stage.goals, opt.mean),
+    }
+
+
+def make_joint_promp_figures(
+    demos,
+    stage,
+    problem,
+    T: int,  # noqa: N803
+    generator: torch.Generator | None = None,
+    n: int = 50,
+) -> dict:
+    """The ProMP figures of a joint-space run, keyed by `PROMP_FIGURE_NAMES`: the joint-space
+    ProMPs per joint [rad], and the end-effector paths of the conditioned ones in views.
+
+    Args:
+        demos: the task's `Demonstrations` (positions (K, T, 3)).
+        stage: the joint-space `ProMPStage` (its goals are end-effector positions).
+        problem: the `JointSpaceProblem` (forward kinematics, limits, sdf).
+        T: time steps at which the ProMPs are drawn.
+        generator: randomness of the drawn samples.
+        n: samples per conditioned ProMP in the views.
+    """
+    from torch_demoopt.promp.pipeline import trajectory_gaussian
+
+    opt = trajectory_gaussian(stage.optimised, T)
+    cond = {k: trajectory_gaussian(p, T) for k, p in stage.conditioned.items()}
+    with torch.no_grad():
+        ee = {
+            k: problem.to_task_space(g.sample(n, generator), normalized=False)
+            for k, g in cond.items()
+        }
+        ee_opt = problem.to_task_space(opt.mean, normalized=False)
+    return {
+        "promp_dofs": plot_promp_dofs(
+            trajectory_gaussian(stage.demos, T),
+            opt,
+            cond,
+            None,
+            list(problem.robot.joint_names),
+            "rad",
+        ),
+        "views": plot_views(ee, problem.sdf, demos.positions, stage.goals, ee_opt),
     }
 
 

@@ -1,0 +1,330 @@
+"""Joint space with whole-arm collision (issue 4): KUKA pick-and-place A-D, the planar letter
+arm, and forward-kinematics throughput.
+
+- **KUKA LBR iiwa 14, settings A-D, joint space, default config** (``task=pick_place
+  scene=pick_place_<s> robot=kuka_iiwa14 space=joint``; the task's standard base placement,
+  tasks/joint.py; nothing tuned per setting): whole-arm ``collision_free_rate`` (every
+  sphere of every link at every step, 1000 samples cut at the limits),
+  ``joint_limit_rate`` (uncut samples), end-effector metrics, and the ProMP stage
+  (default ``promp.condition_on=[4]``: box 4, never demonstrated): ``ee_goal_error`` and
+  whole-arm collision-free rate of the conditioned ProMP. Optimisation seconds are
+  `optimize()`'s own wall time without the experiment's per-iteration logging; target
+  <= 2 s per setting. Beside it the same setting in task space + IK (``space=task``):
+  the task-space rates and the whole-arm collision-free rate of its IK'd samples.
+- **Planar 2-link arm, LASA heee**, default letter config: joint space (``robot=
+  planar_2link space=joint``) and task space + IK (``robot=planar_2link``).
+- **FK throughput**: configurations per second of the pipeline's FK (`ChainFK`, all 9 link
+  poses of the iiwa, float64) and of pytorch-kinematics alone
+  (``forward_kinematics_tensor`` of the same chain, all frames), for batches of 1 000,
+  10 000 and 100 000 random configurations, median of 7 after a warm-up; plus the whole
+  reward path (FK + 20 sphere centres + distance field) of one optimisation batch.
+
+Single-threaded torch. Run from the repository root:
+``.venv/bin/python benchmarks/joint_space.py`` (about 2 minutes). Writes
+benchmarks/joint_space.json and benchmarks/joint_space.md.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from evaluate_letters import machine_info, source_fingerprint  # noqa: E402
+from pick_place_table import compose  # noqa: E402
+
+from torch_demoopt.costs.joint_limits import clip_to_limits  # noqa: E402
+from torch_demoopt.costs.robot_obstacle import robot_collision_free  # noqa: E402
+from torch_demoopt.metrics import compute_metrics, joint_metrics  # noqa: E402
+from torch_demoopt.optim.optimize import optimize  # noqa: E402
+from torch_demoopt.robots import (  # noqa: E402
+    IIWA14_SPHERES,
+    IIWA14_URDF,
+    KinematicChain,
+    RobotSpheres,
+)
+from torch_demoopt.tasks import TASKS, build_joint_task, build_robot  # noqa: E402
+from torch_demoopt.tasks.joint import (  # noqa: E402
+    DEFAULT_BASES,
+    joint_promp_stage,
+    map_task_result,
+)
+
+HERE = Path(__file__).resolve().parent
+TARGET_SECONDS = 2.0
+BATCHES = (1_000, 10_000, 100_000)
+
+
+def _run_joint(overrides: list[str]) -> dict:
+    conf = compose(overrides)
+    task = TASKS[conf.task.name](conf)
+    t0 = time.perf_counter()
+    jt = build_joint_task(conf, task)
+    ik_seconds = time.perf_counter() - t0
+    prob = jt.joint
+    g = torch.Generator().manual_seed(conf.seed + 1)
+    before = prob.evaluate(prob.demo_dist, 1000, g)
+    result = optimize(
+        prob.demo_dist,
+        prob.reward_fn,
+        conf.optimizer,
+        conf.window,
+        conf.merge,
+        generator=torch.Generator().manual_seed(conf.seed),
+        project=prob.project,
+    )
+    m = joint_metrics(
+        prob,
+        result.final,
+        result,
+        task.demo_dist,
+        result.windows.T,
+        torch.Generator().manual_seed(conf.seed + 1),
+    )
+    out = {
+        "overrides": overrides,
+        "spheres": len(prob.spheres),
+        "ik_seconds": ik_seconds,
+        "demos_collision_free_rate": before["collision_free_rate"],
+        **{k: m[k] for k in m if k != "warnings"},
+    }
+    if jt.goals is not None and conf.promp.enabled:
+        _, cond = joint_promp_stage(conf, jt, result.final, torch.Generator().manual_seed(3))
+        out["conditioned"] = cond
+    return out
+
+
+def _run_task_ik(overrides: list[str]) -> dict:
+    conf = compose(overrides)
+    task = TASKS[conf.task.name](conf)
+    setup = build_robot(conf, task.demos.D)
+    result = optimize(
+        task.demo_dist,
+        task.reward_fn,
+        conf.optimizer,
+        conf.window,
+        conf.merge,
+        generator=torch.Generator().manual_seed(conf.seed),
+    )
+    m = compute_metrics(
+        result.final,
+        result.demos,
+        task.sdf,
+        conf.scene.safety_radius,
+        result.windows.T,
+        result,
+        torch.Generator().manual_seed(conf.seed + 1),
+    )
+    mapped, rm = map_task_result(
+        conf, setup, result.final, task.sdf, torch.Generator().manual_seed(5)
+    )
+    # the same whole-arm test on 1000 samples would need 1000 IKs; 100 (robot.ik_samples)
+    return {
+        "overrides": overrides,
+        "collision_free_rate": m["collision_free_rate"],
+        "mean_max_deviation": m["mean_max_deviation"],
+        "kl_to_demos": m["kl_to_demos"],
+        "variance_ratio_far": m["variance_ratio_far"],
+        "optimize_seconds": m["optimize_seconds"],
+        **{k: v for k, v in rm.items() if k != "warnings"},
+    }
+
+
+def _median_seconds(fn, repeat: int = 7) -> float:
+    fn()
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def fk_throughput() -> dict:
+    chain = KinematicChain.from_urdf(IIWA14_URDF, "iiwa_link_ee")
+    pk_chain = chain.pk_chain
+    lo, hi = chain.limits
+    rows = []
+    for B in BATCHES:
+        g = torch.Generator().manual_seed(B)
+        q = lo + (hi - lo) * torch.rand(B, 7, generator=g, dtype=torch.float64)
+        with torch.no_grad():
+            ours = _median_seconds(lambda q=q: chain.kernel(q))
+            ref = _median_seconds(lambda q=q: pk_chain.forward_kinematics_tensor(q))
+        rows.append(
+            {
+                "batch": B,
+                "chainfk_seconds": ours,
+                "pytorch_kinematics_seconds": ref,
+                "chainfk_configs_per_s": B / ours,
+                "pytorch_kinematics_configs_per_s": B / ref,
+            }
+        )
+    # one reward evaluation of the KUKA optimisation: 200 samples x 15 steps
+    conf = compose(["scene=pick_place_d", "robot=kuka_iiwa14", "space=joint"])
+    task = TASKS[conf.task.name](conf)
+    prob = build_joint_task(conf, task).joint
+    u = prob.demo_dist.sample(conf.optimizer.samples, torch.Generator().manual_seed(0))
+    spheres = RobotSpheres(chain, IIWA14_SPHERES)
+    qq = clip_to_limits(prob.normalization.to_joint(u), prob.lower, prob.upper)
+    with torch.no_grad():
+        reward = _median_seconds(lambda: prob.reward_fn(u), repeat=21)
+        centres = _median_seconds(lambda: spheres.centers(qq), repeat=21)
+        check = _median_seconds(
+            lambda: robot_collision_free(qq, prob.spheres, prob.base.sdf_in_base(prob.sdf)),
+            repeat=21,
+        )
+    n_cfg = u.shape[0] * u.shape[1]
+    return {
+        "batches": rows,
+        "reward_batch_configs": n_cfg,
+        "reward_ms": 1e3 * reward,
+        "sphere_centres_ms": 1e3 * centres,
+        "collision_check_ms": 1e3 * check,
+    }
+
+
+def _f(v, fmt="{:.3f}") -> str:
+    return "-" if v is None else fmt.format(v)
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    kuka, kuka_task = {}, {}
+    for s in "abcd":
+        base = ["task=pick_place", f"scene=pick_place_{s}", "robot=kuka_iiwa14"]
+        print(f"KUKA setting {s.upper()} ...", flush=True)
+        kuka[s] = _run_joint([*base, "space=joint"])
+        kuka_task[s] = _run_task_ik(base)
+    print("letter ...", flush=True)
+    letter = {
+        "joint": _run_joint(["task=letter", "robot=planar_2link", "space=joint"]),
+        "task_ik": _run_task_ik(["task=letter", "robot=planar_2link"]),
+    }
+    print("FK throughput ...", flush=True)
+    fk = fk_throughput()
+    res = {
+        "kuka_joint": kuka,
+        "kuka_task_ik": kuka_task,
+        "letter": letter,
+        "fk": fk,
+        "bases": {k: {"position": p, "rpy": r} for k, (p, r) in DEFAULT_BASES.items()},
+        "target_seconds": TARGET_SECONDS,
+        "machine": machine_info(),
+        "source": source_fingerprint(),
+    }
+    (HERE / "joint_space.json").write_text(json.dumps(res, indent=1) + "\n")
+
+    (px, py, pz), (_, _, yaw) = DEFAULT_BASES["pick_place"]
+    (lx, ly), (lyaw,) = DEFAULT_BASES["letter"]
+    md = [
+        "# Joint space: whole-arm collision, joint limits, IK",
+        "",
+        "Written by `benchmarks/joint_space.py` (single-threaded torch, default config, seed 0,"
+        " metrics over 1000 samples).",
+        "",
+        f"KUKA base (tasks/joint.py): ({px}, {py}, {pz}) m, yaw {yaw:.4f} rad: in front of the"
+        " table on a 0.12 m pedestal, facing the boxes. Planar arm (100 + 100 mm links) base: "
+        f"({lx}, {ly}) mm, yaw {lyaw:.4f} rad.",
+        "",
+        "## KUKA iiwa 14, pick-and-place, joint space (all 20 spheres)",
+        "",
+        "| setting | demos whole-arm c.-f. | whole-arm c.-f. | safety-free | joint-limit rate |"
+        " EE c.-f. | EE max dev. mean [m] | EE end error [m] | box 4: EE goal error [m] |"
+        " box 4: whole-arm c.-f. | KL to demos | optimise [s] | <= 2 s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    checks = []
+    for s, m in kuka.items():
+        c = m.get("conditioned", {}).get("box_4", {})
+        ok_t = m["optimize_seconds"] <= TARGET_SECONDS
+        md.append(
+            f"| {s.upper()} | {_f(m['demos_collision_free_rate'])} | "
+            f"{_f(m['collision_free_rate'])} | {_f(m['safety_free_rate'])} | "
+            f"{_f(m['joint_limit_rate'])} | {_f(m['ee_collision_free_rate'])} | "
+            f"{_f(m['ee_mean_max_deviation'])} | {_f(m['ee_end_error'])} | "
+            f"{_f(c.get('ee_goal_error'), '{:.2e}')} | {_f(c.get('collision_free_rate'))} | "
+            f"{_f(m['kl_to_demos'], '{:.1f}')} | {m['optimize_seconds']:.2f} | "
+            f"{'yes' if ok_t else 'no'} |"
+        )
+        checks.append(
+            f"- {s.upper()}: whole-arm collision_free {m['collision_free_rate']:.3f} "
+            f"{'>=' if m['collision_free_rate'] >= 0.99 else '<'} 0.99; joint_limit_rate "
+            f"{m['joint_limit_rate']:.3f} {'>=' if m['joint_limit_rate'] >= 0.999 else '<'} "
+            f"0.999; optimise {m['optimize_seconds']:.2f} s "
+            f"{'<=' if ok_t else '>'} {TARGET_SECONDS} s"
+        )
+    md += [
+        "",
+        "## The same settings in task space + IK (seed Fig. 3.18)",
+        "",
+        "| setting | EE c.-f. (task space) | max dev. mean [m] | IK max error [m] |"
+        " IK reachable | whole-arm c.-f. of IK'd samples | IK'd mean whole-arm c.-f. |"
+        " optimise [s] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for s, m in kuka_task.items():
+        md.append(
+            f"| {s.upper()} | {_f(m['collision_free_rate'])} | {_f(m['mean_max_deviation'])} | "
+            f"{_f(m['ik_max_error'], '{:.2e}')} | {_f(m['ik_reachable_rate'])} | "
+            f"{_f(m['arm_collision_free_rate'])} | {_f(m['arm_mean_collision_free'], '{:.0f}')} "
+            f"| {m['optimize_seconds']:.2f} |"
+        )
+    lj, lt = letter["joint"], letter["task_ik"]
+    md += [
+        "",
+        "## Planar 2-link arm, LASA heee (letter_default scene)",
+        "",
+        "| space | whole-arm c.-f. | EE c.-f. | joint-limit rate | EE max dev. mean [mm] |"
+        " EE var. ratio far | IK max error [mm] | KL to demos | optimise [s] |",
+        "|---|---|---|---|---|---|---|---|---|",
+        f"| joint | {_f(lj['collision_free_rate'])} | {_f(lj['ee_collision_free_rate'])} | "
+        f"{_f(lj['joint_limit_rate'])} | {_f(lj['ee_mean_max_deviation'])} | "
+        f"{_f(lj['ee_variance_ratio_far'])} | {_f(lj['ik_max_error'], '{:.1e}')} | "
+        f"{_f(lj['kl_to_demos'], '{:.1f}')} | {lj['optimize_seconds']:.2f} |",
+        f"| task + IK | {_f(lt['arm_collision_free_rate'])} (IK'd samples) | "
+        f"{_f(lt['collision_free_rate'])} | 1.000 (IK within limits) | "
+        f"{_f(lt['mean_max_deviation'])} | {_f(lt['variance_ratio_far'])} | "
+        f"{_f(lt['ik_max_error'], '{:.1e}')} | {_f(lt['kl_to_demos'], '{:.1f}')} | "
+        f"{lt['optimize_seconds']:.2f} |",
+        "",
+        "## Forward kinematics of the iiwa (all link poses, float64)",
+        "",
+        "| batch | ChainFK [configs/s] | pytorch-kinematics [configs/s] | ChainFK [ms] |"
+        " pytorch-kinematics [ms] | speed-up |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in fk["batches"]:
+        md.append(
+            f"| {r['batch']} | {r['chainfk_configs_per_s']:.3g} | "
+            f"{r['pytorch_kinematics_configs_per_s']:.3g} | {1e3 * r['chainfk_seconds']:.2f} | "
+            f"{1e3 * r['pytorch_kinematics_seconds']:.2f} | "
+            f"{r['pytorch_kinematics_seconds'] / r['chainfk_seconds']:.1f}x |"
+        )
+    md += [
+        "",
+        f"One reward call of the KUKA optimisation ({fk['reward_batch_configs']} configurations:"
+        f" FK, 20 sphere centres, grid distance field, joint-limit penalty): "
+        f"{fk['reward_ms']:.2f} ms; sphere centres alone {fk['sphere_centres_ms']:.2f} ms; "
+        f"whole-arm collision check {fk['collision_check_ms']:.2f} ms.",
+        "",
+        "## Checks",
+        "",
+        *checks,
+        "",
+        "```",
+        json.dumps({**machine_info(), **source_fingerprint()}, indent=1),
+        "```",
+        "",
+    ]
+    (HERE / "joint_space.md").write_text("\n".join(md))
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,594 @@
+"""A robot executing a task: joint-space problem (seed Fig. 3.19), task space + IK (Fig. 3.18).
+
+Wires the robot of a config (``robot.*``) to a task problem (`TASKS`, tasks/letter.py and
+tasks/pick_place.py, whose builders are used unchanged):
+
+    task problem (demos in world units, scene, distance field, goals)
+      + robot (planar 2-link arm, the shipped KUKA LBR iiwa 14, or any URDF chain)
+      + collision spheres on every link + where the robot stands (base pose)
+      -> space=joint: `JointTask`: IK of every demo point, joint-space demo distribution,
+         per-joint normalisation, whole-arm obstacle reward (robots/joint_space.py)
+      -> space=task:  the task-space result is mapped to joints afterwards
+         (`robots.task_result_to_joint`), see experiments/optimize.py.
+
+World units are the task's (mm for the LASA letters, m for pick-and-place); the robot's
+lengths (planar link lengths, URDF offsets, sphere radii, base position) are given in the
+same units. A URDF is in metres, so the URDF robots work with tasks in metres.
+
+Standard placements (`DEFAULT_BASES`, used when ``robot.base`` / ``robot.base_rpy`` are
+null); the seed does not say where its robots stood:
+
+- letter (planar arm, mm): base at (70, -85) mm, turned +90 deg (q1 = 0 points along +y),
+  to the lower right of the letters. The LASA letters lie within about +-45 mm of the
+  origin, so with two 100 mm links (conf/robot/planar_2link.yaml) every letter point is
+  47-174 mm from the base, inside the reachable annulus 0-200 mm and away from its
+  borders (where IK is singular), and q1 stays within about +-70 deg, far from the +-180
+  deg limits. Whole-arm collision forbids every tip position "behind" an obstacle as seen
+  from the arm; of the placements tried on heee (8 directions around the letter x 2
+  distances x 2 elbows) this one loses the least of the letter to that shadow
+  (benchmarks/joint_space.md).
+- pick_place (3-D arm, m): base at (0, -0.3, 0.12) m, turned +90 deg about z, i.e. on the
+  demonstrator's side of the table, 0.15 m in front of its front edge (y = -0.15) on a
+  pedestal 0.12 m above the table top, facing the boxes (+y). The height keeps the base
+  spheres clear of the table edge; from there the ball (0.3 m away) and the boxes
+  (0.8-0.84 m) are in reach. With conf/robot/kuka_iiwa14.yaml's q0 the IK'd demos stay
+  >= 0.2 rad inside every joint limit and the arm >= 4 cm above the table at the grasp.
+  Closer to the ball the arm must fold A4 into its limit; 5 cm farther back box 5 is out
+  of reach; at the table's height behind the front edge no configuration reaches the
+  boxes of setting B collision-free (the forearm lies on the wall); beside the table or
+  behind the boxes the arm runs into the joint limits or the table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+from torch_demoopt.config.schema import RobotConfig
+from torch_demoopt.errors import UserInputError
+from torch_demoopt.robots import (
+    IIWA14_SPHERES,
+    IIWA14_URDF,
+    KinematicChain,
+    Planar2Link,
+    RobotSpheres,
+    fit_spheres,
+)
+from torch_demoopt.robots.joint_space import (
+    BaseFrame,
+    JointSpaceProblem,
+    build_joint_space_problem,
+    end_effector_positions,
+)
+from torch_demoopt.tasks.letter import _as_config, resolve_device, resolve_dtype
+
+__all__ = [
+    "DEFAULT_BASES",
+    "JointTask",
+    "RobotSetup",
+    "base_pose",
+    "build_joint_task",
+    "build_robot",
+    "condition_on_end_effector",
+    "end_effector_world",
+    "goal_configurations",
+    "joint_promp_stage",
+    "link_points",
+    "map_task_result",
+    "world_jacobian",
+]
+
+#: task name -> (base position [world units], base roll-pitch-yaw [rad]); module docstring
+DEFAULT_BASES = {
+    "letter": ((70.0, -85.0), (math.pi / 2,)),
+    "pick_place": ((0.0, -0.3, 0.12), (0.0, 0.0, math.pi / 2)),
+}
+
+
+@dataclass(eq=False)
+class RobotSetup:
+    """The robot of a config, ready for a task.
+
+    name: robot.name ("planar_2link", "kuka_iiwa14", "urdf").
+    robot: `Planar2Link` or `KinematicChain`.
+    spheres: its collision spheres.
+    base: pose of the base in the world frame.
+    q0: (D,) IK start [rad], or None (the robot's default).
+    dim: 2 (planar) or 3.
+    """
+
+    name: str
+    robot: object
+    spheres: RobotSpheres
+    base: BaseFrame
+    q0: Tensor | None
+    dim: int
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.robot.joint_names)
+
+    @property
+    def limits(self) -> tuple[Tensor, Tensor]:
+        lo, hi = self.robot.limits
+        return lo.to(self.base.translation), hi.to(self.base.translation)
+
+    def T_world_base(self) -> Tensor:  # noqa: N802
+        """(dim+1, dim+1) homogeneous pose of the base in the world."""
+        d = self.dim
+        T = torch.eye(d + 1, dtype=self.base.rotation.dtype, device=self.base.rotation.device)
+        T[:d, :d] = self.base.rotation
+        T[:d, d] = self.base.translation
+        return T
+
+    def state_dict(self) -> dict:
+        """Plain data describing the robot (stored in result.pt)."""
+        lo, hi = self.limits
+        return {
+            "name": self.name,
+            "joint_names": self.joint_names,
+            "T_world_base": self.T_world_base().detach().cpu(),
+            "lower": lo.detach().cpu(),
+            "upper": hi.detach().cpu(),
+            "sphere_links": self.spheres.sphere_links,
+            "sphere_offsets": self.spheres.offsets.clone(),
+            "sphere_radii": self.spheres.radii.clone(),
+        }
+
+
+def _numbers(value, what: str) -> list[float]:
+    try:
+        out = [float(v) for v in value]
+    except (TypeError, ValueError):
+        raise UserInputError(f"{what} must be a list of numbers, got {value!r}.") from None
+    if not all(math.isfinite(v) for v in out):
+        raise UserInputError(f"{what} must be finite, got {value!r}.")
+    return out
+
+
+def _rpy_matrix(rpy: list[float], dtype, device) -> Tensor:
+    r, p, y = rpy
+    f = dict(dtype=dtype, device=device)
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
+    rx = torch.tensor([[1, 0, 0], [0, cr, -sr], [0, sr, cr]], **f)
+    ry = torch.tensor([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]], **f)
+    rz = torch.tensor([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]], **f)
+    return rz @ ry @ rx
+
+
+def base_pose(rc: RobotConfig, task: str, dim: int, dtype=torch.float64, device=None) -> BaseFrame:
+    """Pose of the robot base in the world from ``robot.base`` / ``robot.base_rpy``.
+
+    Args:
+        rc: the robot config; a null base or base_rpy takes the task's `DEFAULT_BASES` entry.
+        task: task name (for the default placement).
+        dim: 2 (planar: base (x, y), base_rpy [yaw] or [0, 0, yaw]) or 3.
+
+    Raises:
+        UserInputError: a base of the wrong length, or a planar rotation out of the plane.
+    """
+    identity = ((0.0,) * dim, (0.0,) * (1 if dim == 2 else 3))
+    default_pos, default_rpy = DEFAULT_BASES.get(task, identity)
+    pos = _numbers(default_pos if rc.base is None else rc.base, "robot.base")
+    rpy = _numbers(default_rpy if rc.base_rpy is None else rc.base_rpy, "robot.base_rpy")
+    if len(pos) != dim:
+        raise UserInputError(
+            f"robot.base={pos} must have {dim} numbers (the base position in the world, in "
+            f"the task's units) for this {dim}-D task."
+        )
+    if dim == 2:
+        if len(rpy) == 3 and rpy[0] == 0.0 and rpy[1] == 0.0:
+            rpy = rpy[2:]
+        if len(rpy) != 1:
+            raise UserInputError(
+                f"robot.base_rpy={rpy} must be [yaw] or [0, 0, yaw] [rad] for the planar arm."
+            )
+        c, s = math.cos(rpy[0]), math.sin(rpy[0])
+        R = torch.tensor([[c, -s], [s, c]], dtype=dtype, device=device)
+    else:
+        if len(rpy) != 3:
+            raise UserInputError(f"robot.base_rpy={rpy} must be [roll, pitch, yaw] [rad].")
+        R = _rpy_matrix(rpy, dtype, device)
+    return BaseFrame(R, torch.tensor(pos, dtype=dtype, device=device))
+
+
+def build_robot(cfg, dim: int, task: str | None = None) -> RobotSetup:
+    """The robot, its spheres, base pose and IK start from ``robot.*``.
+
+    Args:
+        cfg: the experiment `Config` (or a composed DictConfig). Read: robot.*, task.name,
+            dtype, device.
+        dim: the task's dimension (2 or 3); the robot must match it.
+        task: task name for the default base placement; default ``cfg.task.name``.
+
+    Raises:
+        UserInputError: robot.name none, a robot that does not fit the task's dimension, a
+            missing or bad URDF, unknown ee_link, a bad sphere file, q0 of the wrong length.
+    """
+    cfg = _as_config(cfg)
+    rc = cfg.robot
+    task = cfg.task.name if task is None else task
+    dtype, device = resolve_dtype(cfg.dtype), resolve_device(cfg.device)
+    name = rc.name
+    if name == "none":
+        raise UserInputError("robot=none: no robot to build; choose robot=<name>.")
+    if name == "planar_2link":
+        if dim != 2:
+            raise UserInputError(
+                f"robot=planar_2link moves in a plane, but task={task} has {dim}-D positions; "
+                "use robot=kuka_iiwa14 or robot=urdf for 3-D tasks."
+            )
+        robot = Planar2Link(rc.l1, rc.l2, elbow=rc.elbow)
+        if rc.spheres:
+            spheres = RobotSpheres(robot, Path(rc.spheres).expanduser())
+        else:
+            spheres = RobotSpheres(robot, fit_spheres(robot, rc.sphere_radius, rc.sphere_spacing))
+    elif name in ("kuka_iiwa14", "urdf"):
+        if dim != 3:
+            raise UserInputError(
+                f"robot={name} is a 3-D arm, but task={task} has {dim}-D positions; use "
+                "robot=planar_2link for 2-D letters."
+            )
+        if name == "urdf":
+            if not rc.urdf:
+                raise UserInputError(
+                    "robot=urdf needs the file: robot.urdf=<path/to/arm.urdf> "
+                    "robot.ee_link=<end-effector link>."
+                )
+            if not rc.ee_link:
+                raise UserInputError(
+                    f"robot=urdf needs the end-effector link of {rc.urdf}: "
+                    "robot.ee_link=<link name>."
+                )
+            urdf = Path(rc.urdf).expanduser()
+        else:
+            urdf = Path(rc.urdf).expanduser() if rc.urdf else IIWA14_URDF
+        robot = KinematicChain.from_urdf(
+            urdf, rc.ee_link or "iiwa_link_ee", dtype=dtype, device=device
+        )
+        if rc.spheres:
+            spheres = RobotSpheres(robot, Path(rc.spheres).expanduser())
+        elif name == "kuka_iiwa14" and not rc.urdf:
+            spheres = RobotSpheres(robot, IIWA14_SPHERES)
+        else:
+            spheres = RobotSpheres(robot, fit_spheres(robot, rc.sphere_radius, rc.sphere_spacing))
+    else:
+        raise UserInputError(
+            f"robot.name={name!r} is unknown; choose none, planar_2link, kuka_iiwa14 or urdf."
+        )
+    q0 = None
+    if rc.q0 is not None:
+        values = _numbers(rc.q0, "robot.q0")
+        if len(values) != robot.n_joints:
+            raise UserInputError(
+                f"robot.q0 has {len(values)} values but the robot has {robot.n_joints} joints "
+                f"{list(robot.joint_names)}; give one angle [rad] per joint."
+            )
+        q0 = torch.tensor(values, dtype=dtype, device=device)
+    base = base_pose(rc, task, dim, dtype, device)
+    return RobotSetup(name=name, robot=robot, spheres=spheres, base=base, q0=q0, dim=dim)
+
+
+@dataclass(eq=False)
+class JointTask:
+    """A task problem together with its joint-space problem (space=joint).
+
+    task: the task's own problem (`LetterProblem` / `PickPlaceProblem`): demos, task-space
+        demo distribution, scene, task-space reward, sdf (and goals).
+    setup: the robot.
+    joint: the `JointSpaceProblem` (IK of the demos, normalisation, whole-arm reward).
+
+    `demo_dist`, `reward_fn` and `project` are what the optimiser takes (normalised joint
+    trajectories (N, T, D)); `demos`, `scene`, `sdf`, `goals` are the task's.
+    """
+
+    task: object
+    setup: RobotSetup
+    joint: JointSpaceProblem
+
+    @property
+    def demo_dist(self):
+        return self.joint.demo_dist
+
+    @property
+    def reward_fn(self):
+        return self.joint.reward_fn
+
+    @property
+    def project(self):
+        return self.joint.project
+
+    @property
+    def demos(self):
+        return self.task.demos
+
+    @property
+    def scene(self):
+        return self.task.scene
+
+    @property
+    def sdf(self):
+        return self.task.sdf
+
+    @property
+    def goals(self):
+        return getattr(self.task, "goals", None)
+
+
+def build_joint_task(cfg, task_problem, setup: RobotSetup | None = None) -> JointTask:
+    """The joint-space problem of a task: IK of its demos and the whole-arm reward.
+
+    Args:
+        cfg: the experiment `Config`. Read: robot.{normalization, limit_margin,
+            limit_weight, self_collision_weight, max_ik_residual, min_joint_std},
+            scene.{safety_radius, obstacle_weight}, task.regularization, seed.
+        task_problem: what ``TASKS[task.name](cfg)`` returned.
+        setup: the robot; default `build_robot` of `cfg`.
+
+    Raises:
+        UserInputError: demos the robot cannot reach (naming demo and step), bad settings.
+    """
+    cfg = _as_config(cfg)
+    rc = cfg.robot
+    demos = task_problem.demos.positions
+    if setup is None:
+        setup = build_robot(cfg, demos.shape[-1])
+    g = torch.Generator(device=demos.device).manual_seed(cfg.seed)
+    if not (math.isfinite(rc.max_ik_residual) and rc.max_ik_residual > 0):
+        raise UserInputError(
+            f"robot.max_ik_residual={rc.max_ik_residual} must be > 0 [world units]."
+        )
+    problem = build_joint_space_problem(
+        setup.robot,
+        demos,
+        setup.spheres,
+        task_problem.sdf,
+        cfg.scene.safety_radius,
+        cfg.scene.obstacle_weight,
+        q0=setup.q0,
+        regularization=cfg.task.regularization,
+        normalization=rc.normalization,
+        limit_margin=rc.limit_margin,
+        limit_weight=rc.limit_weight,
+        self_collision_weight=rc.self_collision_weight,
+        max_ik_residual=rc.max_ik_residual,
+        generator=g,
+        min_joint_std=rc.min_joint_std,
+        base=setup.base,
+    )
+    return JointTask(task=task_problem, setup=setup, joint=problem)
+
+
+def world_jacobian(setup: RobotSetup, q: Tensor) -> Tensor:
+    """Jacobian of the end-effector position in the world frame.
+
+    Args:
+        q: (..., D) joint angles [rad].
+
+    Returns:
+        (..., dim, D) [world units / rad].
+    """
+    robot = setup.robot
+    if isinstance(robot, Planar2Link):
+        J = robot.jacobian(q)  # (..., 2, 2)
+    else:
+        J = robot.jacobian(q)[..., :3, :]  # (..., 3, D) linear rows, base frame
+    return setup.base.rotation.to(J) @ J
+
+
+def condition_on_end_effector(
+    promp,
+    setup: RobotSetup,
+    goal: Tensor,
+    observation_std: float,
+    phase: float = 1.0,
+    iterations: int = 20,
+    tol: float = 1e-10,
+):
+    """Condition a joint-space ProMP on its end effector reaching a task-space goal.
+
+    The observation is ee(Phi_z w) = g + noise, noise ~ N(0, observation_std^2 I), with
+    the forward kinematics ee linearised at the current estimate and the update iterated
+    (an iterated extended Kalman update, the Gauss-Newton step of the MAP estimate): with
+    H = J(q_k) Phi_z and r = g - ee(q_k) - H (mu_w - w_k),
+
+        w_{k+1} = mu_w + K r,  K = Sigma_w H^T (H Sigma_w H^T + R)^-1,
+
+    and finally Sigma_w' = (I - K H) Sigma_w (I - K H)^T + K R K^T (Joseph form, eq. 2.19).
+    Unlike conditioning on one IK solution of g, the joint change is the one the
+    distribution finds most likely (eqs. 2.16-2.19 with a non-linear observation).
+
+    Args:
+        promp: joint-space `ProMP` (D joints) [rad].
+        setup: the robot (forward kinematics, Jacobian, base pose).
+        goal: (dim,) end-effector goal [world units], world frame.
+        observation_std: std of the observation noise [world units], > 0.
+        phase: phase of the observation, 1.0 = end point.
+        iterations: re-linearisations at most.
+        tol: stop when the weights change by less than this [rad].
+
+    Returns:
+        the posterior `ProMP`.
+    """
+    from torch_demoopt.promp import ProMP
+
+    if not (math.isfinite(observation_std) and observation_std > 0):
+        raise UserInputError(f"observation_std={observation_std} must be > 0 [world units].")
+    mu, S = promp.mu_w, promp.sigma_w
+    z = torch.tensor([float(phase)], dtype=mu.dtype, device=mu.device)
+    Phi = promp.basis_matrix(z)  # (D, D*J): q_z = Phi w
+    g = torch.as_tensor(goal, dtype=mu.dtype, device=mu.device)
+    R = observation_std**2 * torch.eye(g.shape[0], dtype=mu.dtype, device=mu.device)
+    w = mu
+    K = H = None
+    for _ in range(iterations):
+        q = Phi @ w
+        H = world_jacobian(setup, q) @ Phi  # (dim, D*J)
+        r = g - end_effector_world(setup, q) - H @ (mu - w)
+        HS = H @ S
+        K = torch.linalg.solve(HS @ H.T + R, HS).T  # (D*J, dim)
+        w_new = mu + K @ r
+        done = float((w_new - w).abs().max()) < tol
+        w = w_new
+        if done:
+            break
+    eye = torch.eye(mu.shape[0], dtype=mu.dtype, device=mu.device)
+    A = eye - K @ H
+    S_new = A @ S @ A.T + K @ R @ K.T
+    return ProMP(promp.basis, w, 0.5 * (S_new + S_new.T), promp.sigma_y, promp.n_dofs)
+
+
+def goal_configurations(setup: RobotSetup, goals: Tensor, q_start: Tensor) -> tuple[Tensor, Tensor]:
+    """IK of task-space goals, each started from a given configuration.
+
+    Args:
+        setup: the robot.
+        goals: (B, dim) goal positions of the end effector [world units].
+        q_start: (D,) start configuration [rad], e.g. the last step of the optimised mean,
+            so that each goal configuration lies on the same IK branch.
+
+    Returns:
+        q: (B, D) goal configurations [rad] within the limits; residual: (B,) [world units].
+    """
+    from torch_demoopt.robots import ik_trajectories
+
+    goals_base = setup.base.to_base(goals.to(q_start))[:, None, :]  # (B, 1, dim)
+    g = torch.Generator(device=q_start.device).manual_seed(0)
+    ik = ik_trajectories(setup.robot, goals_base, q0=q_start, generator=g)
+    return ik.q[:, 0], ik.residual[:, 0]
+
+
+def link_points(setup: RobotSetup, q: Tensor) -> Tensor:
+    """World positions of the link frame origins (the arm's stick figure).
+
+    Args:
+        q: (..., D) joint angles [rad].
+
+    Returns:
+        (..., L, dim): planar: base, elbow, tip; chain: every link origin root first
+        (the end-effector link last).
+    """
+    robot = setup.robot
+    if isinstance(robot, Planar2Link):
+        p = robot.link_positions(q)  # (..., 3, 2)
+    else:
+        p = robot.link_poses(q)[..., :3, 3]  # (..., L, 3)
+    return setup.base.to_world(p)
+
+
+def end_effector_world(setup: RobotSetup, q: Tensor) -> Tensor:
+    """(..., D) joint angles [rad] -> (..., dim) end-effector positions [world units]."""
+    return setup.base.to_world(end_effector_positions(setup.robot, q))
+
+
+def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | None = None):
+    """The ProMP stage in joint space (seed chapter 4 with a joint-space distribution).
+
+    ProMPs of the optimised and of the demos' joint-space distributions, each conditioned
+    on its end effector reaching the goals ``promp.condition_on`` (`condition_on_end_effector`,
+    observation std ``promp.observation_std`` in world units, at ``promp.phase``).
+
+    Args:
+        cfg: the experiment `Config` (read: promp.*).
+        jt: the `JointTask` (its task has goals).
+        final: the optimised distribution over normalised trajectories (``result.final``).
+        generator: randomness of the metric samples.
+
+    Returns:
+        (`ProMPStage` with goals in world units, {goal key: `joint_conditioned_metrics`}).
+    """
+    import time
+
+    from torch_demoopt.metrics import joint_conditioned_metrics
+    from torch_demoopt.promp.pipeline import (
+        ProMPStage,
+        check_goal_ids,
+        goal_key,
+        promp_from_distribution,
+    )
+
+    cfg = _as_config(cfg)
+    pc = cfg.promp
+    pc.validate()
+    prob = jt.joint
+    final_q = prob.joint_distribution(final)
+    optimised = promp_from_distribution(final_q, pc)
+    demos = promp_from_distribution(prob.demo_dist_joint, pc)
+    conditioned, demos_conditioned, chosen, cond = {}, {}, {}, {}
+    elapsed = 0.0
+    for i in check_goal_ids(pc.condition_on, jt.goals.shape[0]):
+        key, goal = goal_key(i), jt.goals[i - 1]
+        start = time.perf_counter()
+        conditioned[key] = condition_on_end_effector(
+            optimised, jt.setup, goal, pc.observation_std, pc.phase
+        )
+        elapsed += time.perf_counter() - start
+        demos_conditioned[key] = condition_on_end_effector(
+            demos, jt.setup, goal, pc.observation_std, pc.phase
+        )
+        chosen[key] = goal
+        cond[key] = joint_conditioned_metrics(
+            prob,
+            conditioned[key],
+            demos_conditioned[key],
+            goal,
+            final_q.T,
+            generator,
+            pc.samples,
+            pc.phase,
+        )
+    stage = ProMPStage(
+        optimised=optimised,
+        demos=demos,
+        conditioned=conditioned,
+        demos_conditioned=demos_conditioned,
+        goals=chosen,
+        condition_seconds=elapsed / max(len(chosen), 1),
+    )
+    return stage, cond
+
+
+def map_task_result(cfg, setup: RobotSetup, final, sdf, generator: torch.Generator | None = None):
+    """Space=task with a robot: IK of the optimised mean and ``robot.ik_samples`` samples
+    (seed Sec. 3.3.1, Fig. 3.18) and their robot metrics.
+
+    Args:
+        cfg: the experiment `Config` (read: robot.{ik_samples, max_ik_residual},
+            scene.safety_radius).
+        setup: the robot.
+        final: the task-space distribution, mean (T, dim) [world units].
+        sdf: the task's distance field (world frame).
+        generator: randomness of the samples and the IK restarts.
+
+    Returns:
+        (`robots.TaskToJoint`, `metrics.task_ik_metrics` dict).
+    """
+    from torch_demoopt.metrics import task_ik_metrics
+    from torch_demoopt.robots import task_result_to_joint
+
+    cfg = _as_config(cfg)
+    n = cfg.robot.ik_samples
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise UserInputError(f"robot.ik_samples={n!r} must be an integer >= 1.")
+    mapped = task_result_to_joint(
+        setup.robot, final, n_samples=n, generator=generator, q0=setup.q0, base=setup.base
+    )
+    metrics = task_ik_metrics(
+        mapped,
+        setup.spheres,
+        setup.base.sdf_in_base(sdf),
+        cfg.scene.safety_radius,
+        cfg.robot.max_ik_residual,
+    )
+    return mapped, metrics
