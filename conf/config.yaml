@@ -37,4 +37,4 @@ hydra:
     config:
       override_dirname:
         # switches that do not change the result stay out of the job folder names
-        exclude_keys: [logger.progress, logger.figures, logger.tensorboard, hydra.verbose]
+        exclude_keys: [logger.progress, logger.figures, logger.tensorboard, hydra.verbose, experiment]

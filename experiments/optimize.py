@@ -65,6 +65,7 @@ import sys
 from pathlib import Path
 
 import hydra
+import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -74,6 +75,10 @@ from torch_demoopt.errors import UserInputError
 
 register_configs()
 log = logging.getLogger(__name__)
+
+# numerical breakdowns (a covariance that stopped being positive definite, NaN statistics):
+# reported as one line with what to try, exit code 3
+NUMERICAL_ERRORS = (ArithmeticError, torch.linalg.LinAlgError)
 
 # what counts as the user's mistake: printed as one line, exit code 2
 USER_ERRORS = (UserInputError, OSError, OmegaConfBaseException)
@@ -484,6 +489,18 @@ def main(cfg: DictConfig) -> None:
         msg = " ".join(str(e).split()) or type(e).__name__
         print(f"error: {msg}", file=sys.stderr, flush=True)
         sys.exit(2)
+    except NUMERICAL_ERRORS as e:
+        if _debug():
+            raise
+        msg = " ".join(str(e).split()) or type(e).__name__
+        print(
+            f"error: numerical failure ({type(e).__name__}): {msg}. Nothing was written as a "
+            "result. Try dtype=float64, a larger task.regularization.strength or a smaller "
+            "optimizer.epsilon; TORCH_DEMOOPT_DEBUG=1 shows the traceback.",
+            file=sys.stderr,
+            flush=True,
+        )
+        sys.exit(3)
     keys = (
         "collision_free_rate",
         "safety_free_rate",

@@ -78,3 +78,12 @@ def test_unknown_key_or_group_fails_without_a_traceback(tmp_path, override):
     assert proc.returncode != 0
     assert "Traceback" not in proc.stderr + proc.stdout
     assert "nonsense" in proc.stderr or "nosuchtask" in proc.stderr
+
+
+@pytest.mark.slow
+def test_float32_runs_cleanly(tmp_path):
+    """float32 must give a valid result, not a linear-algebra traceback."""
+    run_dir = tmp_path / "run"
+    proc = run_cli([*TINY_LETTER, "dtype=float32", f"hydra.run.dir={run_dir}"])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (run_dir / "metrics.json").exists()

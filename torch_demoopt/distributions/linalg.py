@@ -44,7 +44,8 @@ def nearest_positive_definite(cov: Tensor, rel_floor: float = 1e-6) -> tuple[Ten
 
     Args:
         cov: (..., M, M) symmetric (or nearly) matrices.
-        rel_floor: eigenvalue floor relative to the mean diagonal entry.
+        rel_floor: eigenvalue floor relative to the mean diagonal entry; raised to what the
+            dtype can factorise (about 10 M eps: float32 needs a much higher floor).
 
     Returns:
         repaired (..., M, M) and `changed` (...) bool, True where an eigenvalue was clipped.
@@ -53,12 +54,20 @@ def nearest_positive_definite(cov: Tensor, rel_floor: float = 1e-6) -> tuple[Ten
     """
     sym = symmetrize(cov)
     evals, evecs = torch.linalg.eigh(sym)
-    floor = rel_floor * sym.diagonal(dim1=-2, dim2=-1).mean(-1).abs().clamp_min(1e-300)
-    floor = floor[..., None]
+    m = cov.shape[-1]
+    rel = max(rel_floor, 10.0 * m * torch.finfo(cov.dtype).eps)
+    scale = sym.diagonal(dim1=-2, dim2=-1).mean(-1).abs().clamp_min(torch.finfo(cov.dtype).tiny)
+    floor = (rel * scale)[..., None]
     changed = (evals < floor).any(-1)
-    clipped = torch.maximum(evals, floor)
-    repaired = symmetrize((evecs * clipped[..., None, :]) @ evecs.mT)
-    return torch.where(changed[..., None, None], repaired, sym), changed
+    repaired = sym
+    for _ in range(4):  # rounding can still leave it indefinite: raise the floor
+        clipped = torch.maximum(evals, floor)
+        repaired = symmetrize((evecs * clipped[..., None, :]) @ evecs.mT)
+        repaired = torch.where(changed[..., None, None], repaired, sym)
+        if bool(is_positive_definite(repaired).all()):
+            break
+        floor = floor * 10.0
+    return repaired, changed
 
 
 def embed_block(cov: Tensor, mask: Tensor) -> Tensor:
