@@ -35,3 +35,13 @@ def run_cli(args, cwd=REPO, script=SCRIPT, timeout=300):
         text=True,
         timeout=timeout,
     )
+
+
+# a pick-and-place job small enough for a test
+TINY_PICK = [
+    "task=pick_place",
+    "optimizer.iterations=2",
+    "optimizer.samples=40",
+    "scene.grid_resolution=32",
+    "logger.progress=false",
+]

@@ -87,3 +87,31 @@ def test_float32_runs_cleanly(tmp_path):
     proc = run_cli([*TINY_LETTER, "dtype=float32", f"hydra.run.dir={run_dir}"])
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (run_dir / "metrics.json").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "override,word",
+    [
+        ("scene=from_point_cloud scene.path={missing}", "not found"),
+        ("scene=from_mesh scene.path={empty_mesh}", "empty"),
+        ("scene=from_point_cloud scene.path={bad_cloud}", "bad.npy"),
+    ],
+)
+def test_bad_scene_files_are_reported_cleanly(tmp_path, override, word):
+    from cli_helpers import TINY_PICK
+
+    empty_mesh = tmp_path / "empty.stl"
+    empty_mesh.write_bytes(b"")
+    bad_cloud = tmp_path / "bad.npy"
+    np.save(bad_cloud, np.full((10, 3), np.nan))
+    paths = {"missing": tmp_path / "none.ply", "empty_mesh": empty_mesh, "bad_cloud": bad_cloud}
+    args = override.split()
+    for name, path in paths.items():
+        args = [a.replace("{" + name + "}", str(path)) for a in args]
+    run_dir = tmp_path / "run"
+    proc = run_cli([*TINY_PICK, *args, f"hydra.run.dir={run_dir}"])
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr + proc.stdout
+    assert word in proc.stderr
+    assert not (run_dir / "result.pt").exists()
