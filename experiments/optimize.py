@@ -102,7 +102,6 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     from torch_demoopt.config.schema import check_choices
     from torch_demoopt.io import save_result, write_json
     from torch_demoopt.metrics import compute_metrics, obstacle_cost
-    from torch_demoopt.optim.optimize import optimize
     from torch_demoopt.tasks import TASKS
     from torch_demoopt.tracking import TensorBoardLogger
 
@@ -147,25 +146,15 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     T = problem.demo_dist.T  # noqa: N806
 
     tb = TensorBoardLogger(run_dir, conf.logger.tensorboard)
-    costs: list[float] = []
-
-    def callback(iteration: int, stats: dict, samples) -> None:
-        cost = obstacle_cost(samples, sdf, eps, T)
-        costs.append(cost)
-        tb.log_scalars(iteration, {**stats, "cost/obstacle": cost})
-
     try:
-        result = optimize(
+        result = _optimize_logged(
+            conf,
             problem.demo_dist,
             problem.reward_fn,
-            conf.optimizer,
-            conf.window,
-            conf.merge,
-            generator=torch.Generator(device=device).manual_seed(conf.seed),
-            callback=callback,
-            progress=conf.logger.progress,
+            lambda samples: obstacle_cost(samples, sdf, eps, T),
+            tb,
+            device,
         )
-        result.history["cost/obstacle"] = torch.tensor(costs, dtype=torch.float64)
         metrics = compute_metrics(
             result.final,
             result.demos,
@@ -276,7 +265,6 @@ def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> di
     from torch_demoopt.costs.joint_limits import clip_to_limits
     from torch_demoopt.io import save_result, write_json
     from torch_demoopt.metrics import joint_metrics, robot_obstacle_cost
-    from torch_demoopt.optim.optimize import optimize
     from torch_demoopt.tasks.joint import build_joint_task
     from torch_demoopt.tracking import TensorBoardLogger
 
@@ -301,26 +289,18 @@ def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> di
     )
 
     tb = TensorBoardLogger(run_dir, conf.logger.tensorboard)
-    costs: list[float] = []
-
-    def callback(iteration: int, stats: dict, samples) -> None:
-        cost = robot_obstacle_cost(prob.to_joint(samples), prob.spheres, sdf_base, eps, T)
-        costs.append(cost)
-        tb.log_scalars(iteration, {**stats, "cost/obstacle": cost})
-
     try:
-        result = optimize(
+        result = _optimize_logged(
+            conf,
             prob.demo_dist,
             prob.reward_fn,
-            conf.optimizer,
-            conf.window,
-            conf.merge,
-            generator=torch.Generator(device=device).manual_seed(conf.seed),
-            callback=callback,
-            progress=conf.logger.progress,
+            lambda samples: robot_obstacle_cost(
+                prob.to_joint(samples), prob.spheres, sdf_base, eps, T
+            ),
+            tb,
+            device,
             project=prob.project,
         )
-        result.history["cost/obstacle"] = torch.tensor(costs, dtype=torch.float64)
         metrics = joint_metrics(
             prob,
             result.final,
@@ -460,6 +440,36 @@ def _flat_conditioned(metrics: dict) -> dict:
             if isinstance(v, (int, float)) and not isinstance(v, bool):
                 out[f"conditioned.{key}.{name}"] = v
     return out
+
+
+def _optimize_logged(conf, demo_dist, reward_fn, cost_fn, tb, device, project=None):
+    """`optimize` with the run's settings; logs every iteration (and the eq.-3.2 cost of the
+    iteration's samples, `cost_fn(samples) -> float`) to TensorBoard and keeps that cost in
+    the result's history as "cost/obstacle"."""
+    import torch
+
+    from torch_demoopt.optim.optimize import optimize
+
+    costs: list[float] = []
+
+    def callback(iteration: int, stats: dict, samples) -> None:
+        cost = cost_fn(samples)
+        costs.append(cost)
+        tb.log_scalars(iteration, {**stats, "cost/obstacle": cost})
+
+    result = optimize(
+        demo_dist,
+        reward_fn,
+        conf.optimizer,
+        conf.window,
+        conf.merge,
+        generator=torch.Generator(device=device).manual_seed(conf.seed),
+        callback=callback,
+        progress=conf.logger.progress,
+        project=project,
+    )
+    result.history["cost/obstacle"] = torch.tensor(costs, dtype=torch.float64)
+    return result
 
 
 def _debug() -> bool:
