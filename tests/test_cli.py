@@ -6,13 +6,13 @@ Each subprocess pays ~3-4 s of imports, so the file runs 7 of them (~30 s in all
 import importlib.util
 import json
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import torch
+from cli_helpers import run_cli
 
 from torch_demoopt.io import load_result
 from torch_demoopt.metrics import METRIC_KEYS
@@ -34,21 +34,6 @@ TINY = [
     "scene.grid_resolution=64",
     "logger.progress=false",
 ]
-
-
-def run_cli(args, cwd):
-    env = {
-        k: v for k, v in os.environ.items() if k not in ("TORCH_DEMOOPT_DEBUG", "HYDRA_FULL_ERROR")
-    }
-    env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", MPLBACKEND="Agg")
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
 
 
 def _no_nan(token):
@@ -210,8 +195,6 @@ def test_default_scene_obstacle_sits_on_the_demo_mean():
 
 def test_obstacle_over_the_start_is_a_clear_error(tmp_path):
     """The heee demos start near (-32, 21) mm: an obstacle there cannot be avoided."""
-    import subprocess
-    import sys
     from pathlib import Path
 
     repo = Path(__file__).resolve().parents[1]

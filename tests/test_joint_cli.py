@@ -10,13 +10,11 @@ planar FK and pytorch-kinematics' FK of the stored joint trajectories.
 import importlib.util
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from cli_helpers import run_cli
 
 from torch_demoopt.metrics import (
     JOINT_CONDITIONED_KEYS,
@@ -55,21 +53,6 @@ PICK = [
     "logger.progress=false",
     "logger.tensorboard=false",
 ]
-
-
-def run_cli(args, cwd):
-    env = {
-        k: v for k, v in os.environ.items() if k not in ("TORCH_DEMOOPT_DEBUG", "HYDRA_FULL_ERROR")
-    }
-    env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", MPLBACKEND="Agg")
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
 
 
 def no_nan(token):

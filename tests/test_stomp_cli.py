@@ -9,13 +9,11 @@ key and the script dispatches to `run_stomp`, and skips until then.
 import dataclasses
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from cli_helpers import run_cli
 
 from torch_demoopt.baselines.stomp import StompConfig, stomp
 from torch_demoopt.config.schema import Config
@@ -192,21 +190,6 @@ TINY = [
     "stomp.rollouts=6",
     "stomp.noise=uncorrelated",
 ]
-
-
-def run_cli(args, cwd):
-    env = {
-        k: v for k, v in os.environ.items() if k not in ("TORCH_DEMOOPT_DEBUG", "HYDRA_FULL_ERROR")
-    }
-    env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", MPLBACKEND="Agg")
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
 
 
 @pytest.mark.skipif(not HAS_METHOD, reason="experiments/optimize.py has no method=stomp yet")

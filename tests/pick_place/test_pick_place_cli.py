@@ -3,13 +3,11 @@
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from cli_helpers import run_cli
 
 from torch_demoopt.metrics import CONDITIONED_KEYS, METRIC_KEYS
 from torch_demoopt.promp import ProMP
@@ -22,21 +20,6 @@ TINY = [
     "logger.progress=false",
     "promp.samples=100",
 ]
-
-
-def run_cli(args, cwd):
-    env = {
-        k: v for k, v in os.environ.items() if k not in ("TORCH_DEMOOPT_DEBUG", "HYDRA_FULL_ERROR")
-    }
-    env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", MPLBACKEND="Agg")
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
 
 
 def no_nan(token):

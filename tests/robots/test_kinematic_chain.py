@@ -51,13 +51,16 @@ def test_iiwa_structure(iiwa):
 def test_iiwa_zero_configuration(iiwa):
     T = iiwa.link_poses(torch.zeros(7, dtype=F64))
     assert T.shape == (9, 4, 4)
-    heights = torch.tensor([0.0, 0.1575, 0.36, 0.5645, 0.78, 0.9645, 1.18, 1.261, 1.306],
-                           dtype=F64)
+    heights = torch.tensor([0.0, 0.1575, 0.36, 0.5645, 0.78, 0.9645, 1.18, 1.261, 1.306], dtype=F64)
     expect = torch.eye(4, dtype=F64).repeat(9, 1, 1)
     expect[:, 2, 3] = heights
     torch.testing.assert_close(T, expect, atol=1e-12, rtol=0)
-    torch.testing.assert_close(iiwa.ee_position(torch.zeros(7, dtype=F64)),
-                               torch.tensor([0.0, 0.0, 1.306], dtype=F64), atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        iiwa.ee_position(torch.zeros(7, dtype=F64)),
+        torch.tensor([0.0, 0.0, 1.306], dtype=F64),
+        atol=1e-12,
+        rtol=0,
+    )
 
 
 # (joint angles in degrees, flange position [m], flange rotation)
@@ -132,8 +135,9 @@ def test_rotations_are_orthonormal(iiwa):
     R = iiwa.link_poses(_random_q((100,), iiwa, seed=3))[..., :3, :3]
     eye = torch.eye(3, dtype=F64).expand_as(R)
     torch.testing.assert_close(R @ R.transpose(-1, -2), eye, atol=1e-12, rtol=0)
-    torch.testing.assert_close(torch.linalg.det(R), torch.ones(R.shape[:-2], dtype=F64),
-                               atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        torch.linalg.det(R), torch.ones(R.shape[:-2], dtype=F64), atol=1e-12, rtol=0
+    )
 
 
 def _fd_jacobian(chain, q, h=1e-6):
@@ -233,8 +237,7 @@ def test_general_urdf_structure(general):
 def test_general_urdf_equals_pytorch_kinematics(general):
     g = torch.Generator().manual_seed(6)
     q = torch.rand(40, 3, generator=g, dtype=F64) * 2 - 1
-    torch.testing.assert_close(general.link_poses(q), _pk_link_poses(general, q),
-                               atol=1e-5, rtol=0)
+    torch.testing.assert_close(general.link_poses(q), _pk_link_poses(general, q), atol=1e-5, rtol=0)
     torch.testing.assert_close(general.jacobian(q), _fd_jacobian(general, q), atol=1e-8, rtol=0)
 
 
@@ -243,8 +246,7 @@ def test_prismatic_moves_along_its_axis(general):
     q1 = torch.tensor([0.3, 0.25, -0.4], dtype=F64)
     T0, T1 = general.link_poses(q0), general.link_poses(q1)
     # link "c" (index 3) moves by 0.25 along its own z axis, and keeps its orientation
-    torch.testing.assert_close(T1[3, :3, 3] - T0[3, :3, 3], 0.25 * T0[3, :3, 2],
-                               atol=1e-12, rtol=0)
+    torch.testing.assert_close(T1[3, :3, 3] - T0[3, :3, 3], 0.25 * T0[3, :3, 2], atol=1e-12, rtol=0)
     torch.testing.assert_close(T1[3, :3, :3], T0[3, :3, :3], atol=1e-12, rtol=0)
 
 

@@ -25,8 +25,11 @@ def arm():
         ((0.0, math.pi / 2), (L1, L2), (L1, 0.0)),
         ((math.pi / 2, -math.pi / 2), (L2, L1), (0.0, L1)),
         ((math.pi, math.pi), (-L1 + L2, 0.0), (-L1, 0.0)),
-        ((math.pi / 4, 0.0), ((L1 + L2) / math.sqrt(2), (L1 + L2) / math.sqrt(2)),
-         (L1 / math.sqrt(2), L1 / math.sqrt(2))),
+        (
+            (math.pi / 4, 0.0),
+            ((L1 + L2) / math.sqrt(2), (L1 + L2) / math.sqrt(2)),
+            (L1 / math.sqrt(2), L1 / math.sqrt(2)),
+        ),
     ],
 )
 def test_fk_known_angles(arm, q, tip, elbow):
@@ -34,10 +37,10 @@ def test_fk_known_angles(arm, q, tip, elbow):
     pts = arm.link_positions(q)
     assert pts.shape == (3, 2)
     torch.testing.assert_close(pts[0], torch.zeros(2, dtype=torch.float64), atol=0, rtol=0)
-    torch.testing.assert_close(pts[1], torch.tensor(elbow, dtype=torch.float64),
-                               atol=1e-12, rtol=0)
-    torch.testing.assert_close(arm.fk(q), torch.tensor(tip, dtype=torch.float64),
-                               atol=1e-12, rtol=0)
+    torch.testing.assert_close(pts[1], torch.tensor(elbow, dtype=torch.float64), atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        arm.fk(q), torch.tensor(tip, dtype=torch.float64), atol=1e-12, rtol=0
+    )
 
 
 def test_fk_batched_matches_loop_and_keeps_shape(arm):
@@ -50,10 +53,18 @@ def test_fk_batched_matches_loop_and_keeps_shape(arm):
     torch.testing.assert_close(out, loop, atol=0, rtol=0)
     # link lengths are preserved: |elbow - base| = l1, |tip - elbow| = l2
     pts = arm.link_positions(q)
-    torch.testing.assert_close((pts[..., 1, :] - pts[..., 0, :]).norm(dim=-1),
-                               torch.full((4, 5), L1, dtype=torch.float64), atol=1e-12, rtol=0)
-    torch.testing.assert_close((pts[..., 2, :] - pts[..., 1, :]).norm(dim=-1),
-                               torch.full((4, 5), L2, dtype=torch.float64), atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        (pts[..., 1, :] - pts[..., 0, :]).norm(dim=-1),
+        torch.full((4, 5), L1, dtype=torch.float64),
+        atol=1e-12,
+        rtol=0,
+    )
+    torch.testing.assert_close(
+        (pts[..., 2, :] - pts[..., 1, :]).norm(dim=-1),
+        torch.full((4, 5), L2, dtype=torch.float64),
+        atol=1e-12,
+        rtol=0,
+    )
 
 
 @pytest.mark.parametrize("dtype, tol", [(torch.float64, 1e-10), (torch.float32, 1e-4)])
@@ -90,23 +101,28 @@ def test_elbow_up_means_elbow_above_for_target_on_the_right():
     q = arm.ik(torch.tensor([1.0, 0.0], dtype=torch.float64))
     # equilateral geometry: q1 = +60 deg, q2 = -120 deg, elbow at (0.5, sqrt(3)/2)
     torch.testing.assert_close(
-        q, torch.tensor([math.pi / 3, -2 * math.pi / 3], dtype=torch.float64),
-        atol=1e-12, rtol=0)
+        q, torch.tensor([math.pi / 3, -2 * math.pi / 3], dtype=torch.float64), atol=1e-12, rtol=0
+    )
     elbow = arm.link_positions(q)[1]
-    torch.testing.assert_close(elbow, torch.tensor([0.5, math.sqrt(3) / 2], dtype=torch.float64),
-                               atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        elbow, torch.tensor([0.5, math.sqrt(3) / 2], dtype=torch.float64), atol=1e-12, rtol=0
+    )
     q_down = arm.ik(torch.tensor([1.0, 0.0], dtype=torch.float64), elbow="down")
     torch.testing.assert_close(
-        q_down, torch.tensor([-math.pi / 3, 2 * math.pi / 3], dtype=torch.float64),
-        atol=1e-12, rtol=0)
+        q_down,
+        torch.tensor([-math.pi / 3, 2 * math.pi / 3], dtype=torch.float64),
+        atol=1e-12,
+        rtol=0,
+    )
 
 
 def test_ik_accepts_the_workspace_boundary(arm):
     p = arm.fk(torch.tensor([[0.3, 0.0], [-1.2, math.pi]], dtype=torch.float64))
     q = arm.ik(p)
     torch.testing.assert_close(arm.fk(q), p, atol=1e-7, rtol=0)
-    torch.testing.assert_close(q[0], torch.tensor([0.3, 0.0], dtype=torch.float64),
-                               atol=1e-7, rtol=0)
+    torch.testing.assert_close(
+        q[0], torch.tensor([0.3, 0.0], dtype=torch.float64), atol=1e-7, rtol=0
+    )
 
 
 def test_ik_unreachable_names_the_index(arm):
@@ -127,8 +143,12 @@ def test_jacobian_matches_finite_differences_and_autograd(arm):
     assert J.shape == (6, 2, 2)
     h = 1e-6
     fd = torch.stack(
-        [(arm.fk(q + h * e) - arm.fk(q - h * e)) / (2 * h)
-         for e in torch.eye(2, dtype=torch.float64)], dim=-1)
+        [
+            (arm.fk(q + h * e) - arm.fk(q - h * e)) / (2 * h)
+            for e in torch.eye(2, dtype=torch.float64)
+        ],
+        dim=-1,
+    )
     torch.testing.assert_close(J, fd, atol=1e-8, rtol=0)
     auto = torch.stack([torch.autograd.functional.jacobian(arm.fk, qi) for qi in q])
     torch.testing.assert_close(J, auto, atol=1e-12, rtol=0)
@@ -182,5 +202,6 @@ def test_bad_shapes(arm):
 
 def test_list_input_becomes_float64(arm):
     assert arm.fk([0.0, 0.0]).dtype == torch.float64
-    torch.testing.assert_close(arm.ik([L1 + L2, 0.0]), torch.zeros(2, dtype=torch.float64),
-                               atol=1e-7, rtol=0)
+    torch.testing.assert_close(
+        arm.ik([L1 + L2, 0.0]), torch.zeros(2, dtype=torch.float64), atol=1e-7, rtol=0
+    )
