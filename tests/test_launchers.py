@@ -41,7 +41,7 @@ TINY = [
     "logger.figures=false",
     "logger.tensorboard=true",
 ]
-SIZES = ("3", "5")
+SIZES = ("2", "3", "4", "5")  # a 4-job sweep, as the issue asks
 
 
 def sweep(tmp_path: Path, launcher: str) -> tuple[Path, subprocess.CompletedProcess]:
@@ -93,7 +93,7 @@ def tensorboard_runs(sweep_dir: Path) -> dict[str, dict]:
 
 def check_jobs(sweep_dir: Path) -> None:
     jobs = sorted(p for p in sweep_dir.iterdir() if p.is_dir() and not p.name.startswith("."))
-    assert [j.name.split("_", 1)[0] for j in jobs] == ["0", "1"]
+    assert [j.name.split("_", 1)[0] for j in jobs] == [str(i) for i in range(len(SIZES))]
     for job, size in zip(jobs, SIZES, strict=True):
         assert job.name.endswith(f"window.size={size}")  # named by its overrides
         assert "logger.tensorboard" not in job.name  # output switches stay out of names

@@ -201,3 +201,25 @@ def test_an_unavoidable_obstacle_ends_infeasible(demos_2d):
         generator=torch.Generator().manual_seed(0),
     )
     assert ok.status != "infeasible"
+
+
+def test_an_infeasible_run_returns_the_best_distribution_found(demos_2d):
+    """A penalty that grows with every call: the first policy is the best one found."""
+    d = fit_trajectory_gaussian(demos_2d)
+    calls = [0]
+
+    def worsening(x):
+        calls[0] += 1
+        return -float(calls[0]) * x.new_ones(x.shape[:-1])
+
+    res = optimize(
+        d,
+        worsening,
+        OptimizerConfig(iterations=6, samples=40),
+        WindowConfig(size="5"),
+        generator=torch.Generator().manual_seed(0),
+    )
+    assert res.status == "infeasible"
+    start = res.initial.windows(res.window_starts, 5)
+    torch.testing.assert_close(res.windows.covariance, start.covariance)
+    torch.testing.assert_close(res.windows.mean, start.mean)

@@ -101,7 +101,9 @@ class OptimizationResult:
     history: per-iteration tensors (iterations,), keyed by TensorBoard tag.
     status: "converged", "max_iterations", or "infeasible" when not one rollout of the last
         `patience` iterations was free of penalties (meaningful for penalty rewards such as
-        the obstacle hinge of eq. 3.2, whose rewards are zero where nothing is violated).
+        the obstacle hinge of eq. 3.2, whose rewards are zero where nothing is violated);
+        an infeasible run returns the distribution whose rollouts scored the highest mean
+        reward, not the last one.
     """
 
     final: TrajectoryGaussian
@@ -194,6 +196,7 @@ def optimize(
     q_global = q0
     q_w = q0.windows(windows.starts.to(demos.mean.device), S)
     eta = None
+    best_reward, best_q_w = -math.inf, q_w
     hist: dict[str, list[float]] = {
         k: []
         for k in (
@@ -236,6 +239,8 @@ def optimize(
             couple = None  # the seed's independent windows: nothing shared
             total_reward = reward.mean(1).sum() * T / (W * S)  # window sums, rescaled
         active = active.repeat_interleave(D, dim=-1)  # (W, m)
+        if float(total_reward) > best_reward:  # the policy these rollouts came from
+            best_reward, best_q_w = float(total_reward), q_w
         if window.coupled and not bool(active.any()):
             # No sample is penalised anywhere: every window's update is its analytic
             # interpolation towards d. Done per window, the interpolations of overlapping
@@ -305,6 +310,7 @@ def optimize(
             break
     if max(hist["reward/free_fraction"][-config.patience :]) == 0.0:
         status = "infeasible"  # not one penalty-free rollout lately: the scene wins
+        q_w = best_q_w  # return the best distribution found: highest expected reward
     bar.close()
 
     final, merge_info = merge_windows(
