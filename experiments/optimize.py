@@ -100,7 +100,6 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     import torch
 
     from torch_demoopt.config.schema import check_choices
-    from torch_demoopt.io import save_result, write_json
     from torch_demoopt.metrics import compute_metrics, obstacle_cost
     from torch_demoopt.tasks import TASKS
     from torch_demoopt.tracking import TensorBoardLogger
@@ -175,7 +174,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             stage = promp_stage(conf, problem, result, metrics, tb, device)
 
         if conf.logger.figures:
-            from torch_demoopt.viz import make_figures, save_figures
+            from torch_demoopt.viz import make_figures
 
             g = torch.Generator(device=device).manual_seed(conf.seed + 2)
             figs = make_figures(
@@ -186,13 +185,9 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
 
                 g = torch.Generator(device=device).manual_seed(conf.seed + 4)
                 figs.update(make_promp_figures(problem.demos, stage, T, sdf, g))
-            for name, fig in figs.items():
-                tb.log_figure(f"figures/{name}", fig)
-            save_figures(run_dir, figs)
+            _write_figures(run_dir, tb, figs)
             if arm is not None:
                 _save_arm_gif(run_dir, setup, arm.mean.q[0], problem, "arm following the IK'd mean")
-        tb.log_hparams(config_dict, {**metrics, **_flat_conditioned(metrics)})
-        tb.flush()
 
         extra = {"demonstrations": _demos_dict(problem.demos)}
         if arm is not None:
@@ -204,14 +199,32 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
                 "ik_samples_q": arm.samples.q,
                 "ik_samples_residual": arm.samples.residual,
             }
-        if stage is not None:
-            extra["promp"] = stage.state_dict()
-        # last, and only now: a run dir with these two files is a complete run
-        save_result(run_dir / "result.pt", result, config_dict, metrics, extra)
-        write_json(run_dir / "metrics.json", metrics)
+        _write_results(run_dir, tb, result, config_dict, metrics, extra, stage)
     finally:
         tb.close()
     return metrics
+
+
+def _write_figures(run_dir: Path, tb, figs: dict) -> None:
+    """PNG files in the run dir and the same figures in TensorBoard."""
+    from torch_demoopt.viz import save_figures
+
+    for name, fig in figs.items():
+        tb.log_figure(f"figures/{name}", fig)
+    save_figures(run_dir, figs)
+
+
+def _write_results(run_dir: Path, tb, result, config_dict, metrics, extra, stage) -> None:
+    """hparams, then result.pt and metrics.json: written last, so that a run dir holding
+    these two files is a complete run."""
+    from torch_demoopt.io import save_result, write_json
+
+    tb.log_hparams(config_dict, {**metrics, **_flat_conditioned(metrics)})
+    tb.flush()
+    if stage is not None:
+        extra["promp"] = stage.state_dict()
+    save_result(run_dir / "result.pt", result, config_dict, metrics, extra)
+    write_json(run_dir / "metrics.json", metrics)
 
 
 def _demos_dict(demos) -> dict:
@@ -263,7 +276,6 @@ def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> di
     import torch
 
     from torch_demoopt.costs.joint_limits import clip_to_limits
-    from torch_demoopt.io import save_result, write_json
     from torch_demoopt.metrics import joint_metrics, robot_obstacle_cost
     from torch_demoopt.tasks.joint import build_joint_task
     from torch_demoopt.tracking import TensorBoardLogger
@@ -317,7 +329,6 @@ def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> di
 
         final_q = prob.joint_distribution(result.final)
         if conf.logger.figures:
-            from torch_demoopt.viz import save_figures
             from torch_demoopt.viz.figures import make_joint_figures, make_joint_promp_figures
 
             g = torch.Generator(device=device).manual_seed(conf.seed + 2)
@@ -327,14 +338,10 @@ def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> di
             if stage is not None:
                 g = torch.Generator(device=device).manual_seed(conf.seed + 4)
                 figs.update(make_joint_promp_figures(task_problem.demos, stage, prob, T, g))
-            for name, fig in figs.items():
-                tb.log_figure(f"figures/{name}", fig)
-            save_figures(run_dir, figs)
+            _write_figures(run_dir, tb, figs)
             _save_arm_gif(
                 run_dir, setup, final_q.mean, task_problem, "optimised mean (joint space)"
             )
-        tb.log_hparams(config_dict, {**metrics, **_flat_conditioned(metrics)})
-        tb.flush()
 
         extra = {
             "demonstrations": _demos_dict(task_problem.demos),
@@ -356,10 +363,7 @@ def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> di
                 "mean_q_cut": clip_to_limits(final_q.mean, prob.lower, prob.upper),
             },
         }
-        if stage is not None:
-            extra["promp"] = stage.state_dict()
-        save_result(run_dir / "result.pt", result, config_dict, metrics, extra)
-        write_json(run_dir / "metrics.json", metrics)
+        _write_results(run_dir, tb, result, config_dict, metrics, extra, stage)
     finally:
         tb.close()
     return metrics

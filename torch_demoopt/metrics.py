@@ -233,7 +233,8 @@ def obstacle_cost(
         return float(c.mean())
 
 
-def _finite_or_none(name: str, value, warnings: list[str]):
+def finite_or_none(name: str, value, warnings: list[str]):
+    """float(value), or None (with a warning naming it) when missing or not finite."""
     if value is None:
         return None
     v = float(value)
@@ -241,6 +242,14 @@ def _finite_or_none(name: str, value, warnings: list[str]):
         warnings.append(f"{name} is {v}; written as null")
         return None
     return v
+
+
+def _finite_section(out: dict, keys, warns: list[str]) -> dict:
+    """The `keys` of `out` as finite floats or None; a "warnings" list if any was not."""
+    res = {k: finite_or_none(k, out[k], warns) for k in keys}
+    if warns:
+        res["warnings"] = warns
+    return res
 
 
 def compute_metrics(
@@ -306,8 +315,8 @@ def compute_metrics(
         "variance_ratio_far",
         "jerk_ratio",
     ):
-        out[key] = _finite_or_none(key, out[key], warns)
-    out["optimize_seconds"] = _finite_or_none("optimize_seconds", result.seconds, warns)
+        out[key] = finite_or_none(key, out[key], warns)
+    out["optimize_seconds"] = finite_or_none("optimize_seconds", result.seconds, warns)
     out["iterations"] = int(result.iterations)
     out["status"] = str(result.status)
     out["converged"] = out["status"] == "converged"
@@ -357,10 +366,7 @@ def conditioned_metrics(
             "kl_to_demos": None if reference is None else p.kl(trajectory_gaussian(reference, T)),
             "end_std": var_g[0].sum().sqrt(),
         }
-    res = {k: _finite_or_none(k, out[k], warns) for k in CONDITIONED_KEYS}
-    if warns:
-        res["warnings"] = warns
-    return res
+    return _finite_section(out, CONDITIONED_KEYS, warns)
 
 
 # ------------------------------------------------------------------------ robots
@@ -488,8 +494,8 @@ def joint_metrics(
         out["ee_end_error"] = (ee_mean[-1] - task_demos.mean[-1]).norm()
 
     for key in JOINT_METRIC_KEYS[: JOINT_METRIC_KEYS.index("optimize_seconds")]:
-        out[key] = _finite_or_none(key, out[key], warns)
-    out["optimize_seconds"] = _finite_or_none("optimize_seconds", result.seconds, warns)
+        out[key] = finite_or_none(key, out[key], warns)
+    out["optimize_seconds"] = finite_or_none("optimize_seconds", result.seconds, warns)
     out["iterations"] = int(result.iterations)
     out["status"] = str(result.status)
     out["converged"] = out["status"] == "converged"
@@ -547,10 +553,7 @@ def joint_conditioned_metrics(
             "kl_to_demos": None if reference is None else p.kl(trajectory_gaussian(reference, T)),
             "end_std": var_g[0].sum().sqrt(),
         }
-    res = {k: _finite_or_none(k, out[k], warns) for k in JOINT_CONDITIONED_KEYS}
-    if warns:
-        res["warnings"] = warns
-    return res
+    return _finite_section(out, JOINT_CONDITIONED_KEYS, warns)
 
 
 def task_ik_metrics(
@@ -582,7 +585,4 @@ def task_ik_metrics(
             .mean(),
             "arm_mean_collision_free": robot_collision_free(qm, spheres, sdf_base).double()[0],
         }
-    res = {k: _finite_or_none(k, out[k], warns) for k in TASK_IK_KEYS}
-    if warns:
-        res["warnings"] = warns
-    return res
+    return _finite_section(out, TASK_IK_KEYS, warns)

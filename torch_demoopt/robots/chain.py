@@ -71,8 +71,7 @@ def _floats(text: str | None, default: tuple[float, ...], what: str, where: str)
         values = ()
     if len(values) != len(default) or not all(math.isfinite(v) for v in values):
         raise UserInputError(
-            f"{where}: {what}={text!r} must be {len(default)} finite numbers separated by "
-            "spaces."
+            f"{where}: {what}={text!r} must be {len(default)} finite numbers separated by spaces."
         )
     return values
 
@@ -213,7 +212,12 @@ def parse_urdf_chain(path: str | os.PathLike, ee_link: str) -> tuple[list[str], 
 def _rpy_matrix(rpy: tuple[float, float, float]) -> torch.Tensor:
     r, p, y = rpy
     cr, sr, cp, sp, cy, sy = (
-        math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
     )
     rx = torch.tensor([[1, 0, 0], [0, cr, -sr], [0, sr, cr]], dtype=torch.float64)
     ry = torch.tensor([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]], dtype=torch.float64)
@@ -423,8 +427,9 @@ class KinematicChain:
         """
         link_names, joints = parse_urdf_chain(path, ee_link)
         pk_chain = _build_pk_chain(Path(path), ee_link, dtype, device)
-        chain = cls(link_names, joints, dtype=dtype, device=device, pk_chain=pk_chain,
-                    source=str(path))
+        chain = cls(
+            link_names, joints, dtype=dtype, device=device, pk_chain=pk_chain, source=str(path)
+        )
         pk_names = list(pk_chain.get_joint_parameter_names())
         if pk_names != chain.joint_names:
             raise UserInputError(

@@ -36,14 +36,13 @@ import torch
 
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.scene.grid_sdf import GridSDF
-from torch_demoopt.scene.point_cloud import _check_path, _grid
+from torch_demoopt.scene.point_cloud import _check_path, _grid, cached_by_file
 
 __all__ = ["MESH_FORMATS", "clear_cache", "load_mesh", "mesh_sdf", "mesh_sdf_from_file"]
 
 MESH_FORMATS = (".stl", ".obj", ".ply")
 _BAND_VOXELS = 2
 _CACHE: OrderedDict[tuple, GridSDF] = OrderedDict()
-_CACHE_SIZE = 4
 
 
 def load_mesh(path: str | os.PathLike, *, scale: float = 1.0):
@@ -182,26 +181,12 @@ def mesh_sdf_from_file(
     p = Path(path)
     _check_path(p, "mesh")
     lo, hi, res = _grid(lower, upper, resolution)
-    st = p.stat()
-    key = (
-        str(p.resolve()),
-        st.st_mtime_ns,
-        st.st_size,
-        lo,
-        hi,
-        res,
-        float(scale),
-        dtype,
-        str(device),
+    return cached_by_file(
+        _CACHE,
+        p,
+        (lo, hi, res, float(scale), dtype, str(device)),
+        lambda: mesh_sdf(load_mesh(p, scale=scale), lo, hi, res, dtype=dtype, device=device),
     )
-    if key in _CACHE:
-        _CACHE.move_to_end(key)
-        return _CACHE[key]
-    sdf = mesh_sdf(load_mesh(p, scale=scale), lo, hi, res, dtype=dtype, device=device)
-    _CACHE[key] = sdf
-    while len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
-    return sdf
 
 
 def clear_cache() -> None:

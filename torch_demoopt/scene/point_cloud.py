@@ -421,31 +421,30 @@ def point_cloud_sdf_from_file(
     p = Path(path)
     _check_path(p, "point-cloud")
     lo, hi, res = _grid(lower, upper, resolution)
-    st = p.stat()
-    key = (
-        str(p.resolve()),
-        st.st_mtime_ns,
-        st.st_size,
-        lo,
-        hi,
-        res,
-        float(scale),
-        fill,
-        dtype,
-        str(device),
-    )
-    if key in _CACHE:
-        _CACHE.move_to_end(key)
-        return _CACHE[key]
-    pts = load_point_cloud(p, scale=scale)
-    try:
-        sdf = point_cloud_sdf(pts, lo, hi, res, fill=fill, dtype=dtype, device=device)
-    except UserInputError as e:
-        raise UserInputError(f"{p}: {e}") from None
-    _CACHE[key] = sdf
-    while len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
-    return sdf
+
+    def build() -> GridSDF:
+        pts = load_point_cloud(p, scale=scale)
+        try:
+            return point_cloud_sdf(pts, lo, hi, res, fill=fill, dtype=dtype, device=device)
+        except UserInputError as e:
+            raise UserInputError(f"{p}: {e}") from None
+
+    return cached_by_file(_CACHE, p, (lo, hi, res, float(scale), fill, dtype, str(device)), build)
+
+
+def cached_by_file(cache: OrderedDict, path: Path, extra: tuple, build):
+    """Small LRU of grids built from a file: keyed by the absolute path, the file's
+    modification time and size (an edited file is read again) and `extra`."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size, *extra)
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    value = build()
+    cache[key] = value
+    while len(cache) > _CACHE_SIZE:
+        cache.popitem(last=False)
+    return value
 
 
 def clear_cache() -> None:

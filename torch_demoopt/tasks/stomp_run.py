@@ -51,7 +51,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -62,7 +61,7 @@ from torch_demoopt.baselines.stomp import StompConfig, StompResult, stomp
 from torch_demoopt.costs.obstacle import collision_free
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.io import atomic_path, to_plain, write_json
-from torch_demoopt.metrics import mean_squared_jerk
+from torch_demoopt.metrics import finite_or_none, mean_squared_jerk
 
 __all__ = [
     "STOMP_FORMAT",
@@ -120,16 +119,6 @@ def stomp_config(value) -> StompConfig:
     )
 
 
-def _finite_or_none(name: str, value, warnings: list[str]):
-    if value is None:
-        return None
-    v = float(value)
-    if not math.isfinite(v):
-        warnings.append(f"{name} is {v}; written as null")
-        return None
-    return v
-
-
 def stomp_metrics(
     result: StompResult,
     demos,
@@ -181,8 +170,8 @@ def stomp_metrics(
         "jerk",
         "jerk_ratio",
     ):
-        out[key] = _finite_or_none(key, out[key], warns)
-    out["optimize_seconds"] = _finite_or_none("optimize_seconds", result.seconds, warns)
+        out[key] = finite_or_none(key, out[key], warns)
+    out["optimize_seconds"] = finite_or_none("optimize_seconds", result.seconds, warns)
     out["iterations"] = int(result.iterations)
     out["status"] = str(result.status)
     out["converged"] = result.status == "converged"
