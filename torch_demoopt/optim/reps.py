@@ -55,7 +55,6 @@ from torch_demoopt.distributions.gaussian import kl_divergence, weighted_moments
 from torch_demoopt.distributions.linalg import (
     cholesky,
     masked_inverse,
-    masked_log_prob,
     symmetrize,
 )
 
@@ -174,13 +173,18 @@ class DemoTarget:
         return cls(mean, chol, prec, (prec @ mean[..., None])[..., 0])
 
 
-def _log_density(x: Tensor, mean: Tensor, chol: Tensor) -> Tensor:
-    """(W, N, m) points, (W, m) mean, (W, m, m) Cholesky factor -> (W, N) log-density."""
-    z = torch.linalg.solve_triangular(chol, (x - mean[:, None, :]).mT, upper=False)
-    half_logdet = torch.log(chol.diagonal(dim1=-2, dim2=-1)).sum(-1)
-    return (
-        -0.5 * z.square().sum(-2) - half_logdet[:, None] - 0.5 * x.shape[-1] * math.log(2 * math.pi)
-    )
+def _quadratic(x: Tensor, mean: Tensor, prec: Tensor) -> Tensor:
+    """(W, N, m) points, (W, m) mean, (W, m, m) precision -> (W, N) -1/2 (x-mu)^T P (x-mu).
+
+    The log-density up to a per-window constant. The optimiser only needs log-densities
+    inside the dual (3.17) and the weights (3.23), both invariant to adding a constant per
+    window to every sample's f, so the normalisers are never computed. One batched matrix
+    product with a precision is about 2x cheaper here than triangular solves with a
+    Cholesky factor (benchmarks/run.py), and a masked precision (zero off the active block)
+    gives the marginal of the active coordinates by the same product.
+    """
+    diff = x - mean[:, None, :]
+    return -0.5 * ((diff @ prec) * diff).sum(-1)
 
 
 def reps_step(
@@ -216,11 +220,13 @@ def reps_step(
         new mean (W, m), new covariance (W, m, m), StepInfo.
     """
     chol_q = cholesky(q_cov, "policy covariance")
-    log_ratio = _log_density(x, target.mean, target.chol) - _log_density(x, q_mean, chol_q)
+    prec_q = symmetrize(torch.cholesky_inverse(chol_q))
+    # log d - log q up to a per-window constant (irrelevant to eta* and the weights)
+    log_ratio = _quadratic(x, target.mean, target.prec) - _quadratic(x, q_mean, prec_q)
     f = reward + B * log_ratio
     eta = solve_dual(f, B, epsilon, eta_init)
     tau = (B + eta).clamp_min(torch.finfo(x.dtype).tiny ** 0.5)
-    g_mean, g_cov = interpolate(q_mean, chol_q, target, B / tau)
+    g_mean, g_cov = interpolate(q_mean, prec_q, target, B / tau)
     new_mean, new_cov, ess = rb_update(x, reward, active, q_mean, q_cov, g_mean, g_cov, tau, couple)
     new_mean, new_cov, kl_step, frac = _kl_guard(
         q_mean, q_cov, chol_q, new_mean, new_cov, epsilon if kl_guard else math.inf, shared_step
@@ -230,18 +236,17 @@ def reps_step(
 
 
 def interpolate(
-    q_mean: Tensor, chol_q: Tensor, target: DemoTarget, a: Tensor
+    q_mean: Tensor, prec_q: Tensor, target: DemoTarget, a: Tensor
 ) -> tuple[Tensor, Tensor]:
     """g_a ∝ d^a q^(1-a): precisions and precision-weighted means interpolate.
 
     Args:
-        q_mean: (W, m); chol_q: (W, m, m) Cholesky factor of q's covariance;
+        q_mean: (W, m); prec_q: (W, m, m) precision of q;
         target: d per window; a: (W,) exponents B / (B + eta) in [0, 1].
     Returns:
         mean (W, m), covariance (W, m, m) of g_a.
     """
     a = a[:, None]
-    prec_q = torch.cholesky_inverse(chol_q)
     prec_g = symmetrize(a[..., None] * target.prec + (1.0 - a[..., None]) * prec_q)
     chol_g = cholesky(prec_g, "interpolated precision")
     h = a * target.prec_mean + (1.0 - a) * (prec_q @ q_mean[..., None])[..., 0]
@@ -269,17 +274,18 @@ def rb_update(
     Returns:
         new mean (W, m), new covariance (W, m, m), effective sample size (W,).
     """
-    logw = (
+    prec_g_a = masked_inverse(g_cov, active)  # (W, m, m), zero off the active block
+    logw = (  # log g_a(x_A) - log q(x_A) up to a per-window constant (cancels in softmax)
         reward / tau[:, None]
-        + masked_log_prob(x, g_mean, g_cov, active)
-        - masked_log_prob(x, q_mean, q_cov, active)
+        + _quadratic(x, g_mean, prec_g_a)
+        - _quadratic(x, q_mean, masked_inverse(q_cov, active))
     )
     w = torch.softmax(logw, -1)
     if couple is not None:
         w = couple(w)
     ess = 1.0 / w.square().sum(-1)
     m_a, c_a = weighted_moments(x, w)
-    gain = g_cov @ masked_inverse(g_cov, active)  # (W, m, m), zero columns off A
+    gain = g_cov @ prec_g_a  # (W, m, m), zero columns off A
     m_hat = torch.where(active, m_a, g_mean)
     new_mean = g_mean + (gain @ (m_hat - g_mean)[..., None])[..., 0]
     # shrink the sample covariance towards the analytic one by the estimate's noise level
