@@ -61,50 +61,30 @@ from __future__ import annotations
 
 import logging
 import os
-import sys
 from pathlib import Path
 
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 
+from torch_demoopt.cli import run_guarded, threads
 from torch_demoopt.config import register_configs
 from torch_demoopt.errors import UserInputError
 
 register_configs()
 log = logging.getLogger(__name__)
 
-# numerical breakdowns (a covariance that stopped being positive definite, NaN statistics):
-# reported as one line with what to try, exit code 3
-NUMERICAL_ERRORS = (ArithmeticError, torch.linalg.LinAlgError)
-
-# what counts as the user's mistake: printed as one line, exit code 2
-USER_ERRORS = (UserInputError, OSError, OmegaConfBaseException)
-
-
-def _threads() -> int:
-    raw = os.environ.get("TORCH_DEMOOPT_THREADS", "1")
-    try:
-        n = int(raw)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise UserInputError(f"TORCH_DEMOOPT_THREADS={raw!r} must be a positive integer.")
-    return n
-
 
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Run one job; returns the metrics. Writes the outputs listed in the module docstring."""
-    import torch
 
     from torch_demoopt.config.schema import check_choices
     from torch_demoopt.metrics import compute_metrics, obstacle_cost
     from torch_demoopt.tasks import TASKS
     from torch_demoopt.tracking import TensorBoardLogger
 
-    torch.set_num_threads(_threads())
+    torch.set_num_threads(threads())
     conf = OmegaConf.to_object(cfg)  # schema dataclasses: what the library takes
     config_dict = OmegaConf.to_container(cfg, resolve=True)
     check_choices(conf)
@@ -189,7 +169,10 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             if arm is not None:
                 _save_arm_gif(run_dir, setup, arm.mean.q[0], problem, "arm following the IK'd mean")
 
-        extra = {"demonstrations": _demos_dict(problem.demos)}
+        extra = {
+            "demonstrations": _demos_dict(problem.demos),
+            "warm_start": warm_start_record(conf, result, problem.reward_fn),
+        }
         if arm is not None:
             extra["robot"] = {
                 **setup.state_dict(),
@@ -219,6 +202,9 @@ def _write_results(run_dir: Path, tb, result, config_dict, metrics, extra, stage
     these two files is a complete run."""
     from torch_demoopt.io import save_result, write_json
 
+    record = extra.get("warm_start") or {}
+    if "init" in record:
+        metrics["warm_start"] = {k: record[k] for k in ("init", "reoptimized")}
     tb.log_hparams(config_dict, {**metrics, **_flat_conditioned(metrics)})
     tb.flush()
     if stage is not None:
@@ -254,7 +240,6 @@ def _save_arm_gif(run_dir: Path, setup, q, problem, title: str) -> None:
 def task_space_robot(conf, setup, result, sdf, metrics: dict, device):
     """Space=task with a robot: IK of the optimised mean and samples (seed Fig. 3.18); adds
     `TASK_IK_KEYS` to ``metrics`` (after the task-space keys). Returns the `TaskToJoint`."""
-    import torch
 
     from torch_demoopt.tasks.joint import map_task_result
 
@@ -273,7 +258,6 @@ def task_space_robot(conf, setup, result, sdf, metrics: dict, device):
 def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> dict:
     """Space=joint: IK of the demos, whole-arm optimisation of the joint trajectories, joint
     metrics, figures and ``arm.gif``; writes the run directory like `run`."""
-    import torch
 
     from torch_demoopt.costs.joint_limits import clip_to_limits
     from torch_demoopt.metrics import joint_metrics, robot_obstacle_cost
@@ -345,6 +329,7 @@ def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> di
 
         extra = {
             "demonstrations": _demos_dict(task_problem.demos),
+            "warm_start": warm_start_record(conf, result, prob.reward_fn, prob.project),
             "robot": {
                 **setup.state_dict(),
                 "space": "joint",
@@ -372,7 +357,6 @@ def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> di
 def joint_promp_stage(conf, jt, result, metrics: dict, tb, device):
     """The ProMP stage in joint space (`tasks.joint.joint_promp_stage`); adds
     ``metrics["conditioned"]`` and logs it. Returns the `ProMPStage`."""
-    import torch
 
     from torch_demoopt.tasks.joint import joint_promp_stage as stage_fn
 
@@ -399,7 +383,6 @@ def joint_promp_stage(conf, jt, result, metrics: dict, tb, device):
 def promp_stage(conf, problem, result, metrics: dict, tb, device):
     """ProMP of the optimised distribution, conditioned on the chosen goals; adds
     ``metrics["conditioned"]`` and logs it. Returns the `ProMPStage`."""
-    import torch
 
     from torch_demoopt.metrics import conditioned_metrics
     from torch_demoopt.promp.pipeline import run_promp_stage
@@ -450,7 +433,6 @@ def _optimize_logged(conf, demo_dist, reward_fn, cost_fn, tb, device, project=No
     """`optimize` with the run's settings; logs every iteration (and the eq.-3.2 cost of the
     iteration's samples, `cost_fn(samples) -> float`) to TensorBoard and keeps that cost in
     the result's history as "cost/obstacle"."""
-    import torch
 
     from torch_demoopt.optim.optimize import optimize
 
@@ -461,60 +443,105 @@ def _optimize_logged(conf, demo_dist, reward_fn, cost_fn, tb, device, project=No
         costs.append(cost)
         tb.log_scalars(iteration, {**stats, "cost/obstacle": cost})
 
-    result = optimize(
-        demo_dist,
-        reward_fn,
-        conf.optimizer,
-        conf.window,
-        conf.merge,
-        generator=torch.Generator(device=device).manual_seed(conf.seed),
-        callback=callback,
-        progress=conf.logger.progress,
-        project=project,
-    )
+    generator = torch.Generator(device=device).manual_seed(conf.seed)
+    if conf.init:
+        result = _warm_started(conf, demo_dist, reward_fn, generator, callback, project)
+    else:
+        result = optimize(
+            demo_dist,
+            reward_fn,
+            conf.optimizer,
+            conf.window,
+            conf.merge,
+            generator=generator,
+            callback=callback,
+            progress=conf.logger.progress,
+            project=project,
+        )
     result.history["cost/obstacle"] = torch.tensor(costs, dtype=torch.float64)
     return result
 
 
-def _debug() -> bool:
-    if os.environ.get("TORCH_DEMOOPT_DEBUG", "") not in ("", "0"):
-        return True
-    try:
-        return bool(HydraConfig.get().verbose)
-    except ValueError:  # HydraConfig not set (called outside @hydra.main)
-        return False
+def _warm_started(conf, demo_dist, reward_fn, generator, callback, project):
+    """`init=<result.pt>`: continue from a previous run (optim/warm_start.py)."""
+    import dataclasses
+
+    from torch_demoopt.io import load_result
+    from torch_demoopt.optim.optimize import validate
+    from torch_demoopt.optim.warm_start import warm_start
+
+    path = Path(os.path.expanduser(conf.init))
+    prev = load_result(path)
+    T, D = demo_dist.T, demo_dist.D  # noqa: N806
+    if (prev.final.T, prev.final.D) != (T, D):
+        raise UserInputError(
+            f"init={path}: that run has T={prev.final.T} steps of D={prev.final.D} DoF, this one "
+            f"T={T}, D={D}; warm-start from a run of the same task (and space)."
+        )
+    windows = validate(conf.optimizer, conf.window, conf.merge, T, D)
+    same = torch.equal(prev.window_starts.cpu(), windows.starts.cpu())
+    if not same or prev.windows.T != windows.size:
+        raise UserInputError(
+            f"init={path}: that run used windows of {prev.windows.T} steps starting at "
+            f"{prev.window_starts.tolist()}, this one {windows.size} steps starting at "
+            f"{windows.starts.tolist()}; set window.size/window.stride as in that run."
+        )
+    stored = prev.extra.get("warm_start") or {}
+    warm = conf.warm_start
+    before = stored.get("window_rewards")
+    demos_prev = prev.demos.to(dtype=demo_dist.mean.dtype, device=demo_dist.mean.device)
+    same_demos = torch.allclose(demos_prev.mean, demo_dist.mean) and torch.allclose(
+        demos_prev.covariance, demo_dist.covariance
+    )
+    if before is None or not same_demos:
+        log.warning(
+            "init=%s: %s; every window is re-optimised",
+            path,
+            "its demonstrations differ from this run's"
+            if not same_demos
+            else "it stores no window rewards (written by an older version)",
+        )
+        before = None
+    else:  # the stored rewards were averaged over these samples: compare on the same ones
+        warm = dataclasses.replace(warm, samples=int(stored["samples"]), seed=int(stored["seed"]))
+    dtype, device = demo_dist.mean.dtype, demo_dist.mean.device
+    return warm_start(
+        prev.final.to(dtype=dtype, device=device),
+        demo_dist,
+        reward_fn,
+        before=before,
+        eta=None if prev.eta is None else prev.eta.to(dtype=dtype, device=device),
+        config=conf.optimizer,
+        window=conf.window,
+        merge=conf.merge,
+        warm=warm,
+        generator=generator,
+        project=project,
+        callback=callback,
+    )
+
+
+def warm_start_record(conf, result, reward_fn, project=None) -> dict:
+    """What a later ``init=`` of this run compares against (result.pt ``extra.warm_start``):
+    the expected window rewards of the result under this run's reward."""
+    from torch_demoopt.optim.warm_start import window_rewards
+    from torch_demoopt.optim.windows import Windows
+
+    windows = Windows.build(result.final.T, conf.window.size, conf.window.stride)
+    warm = conf.warm_start
+    rewards = window_rewards(result.final, reward_fn, windows, warm.samples, warm.seed, project)
+    record = {"window_rewards": rewards, "samples": warm.samples, "seed": warm.seed}
+    if conf.init:
+        record["init"] = str(conf.init)
+        reopt = result.reoptimized
+        record["reoptimized"] = windows.W if reopt is None else int(reopt.sum())
+    return record
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
-        metrics = run(cfg, run_dir)
-    except KeyboardInterrupt:
-        if _debug():
-            raise
-        done = [n for n in ("result.pt", "metrics.json") if (run_dir / n).is_file()]
-        what = f"{' and '.join(done)} complete" if done else "no result.pt or metrics.json written"
-        print(f"error: interrupted (Ctrl-C); {what} in {run_dir}", file=sys.stderr, flush=True)
-        sys.exit(130)
-    except USER_ERRORS as e:
-        if _debug():
-            raise
-        msg = " ".join(str(e).split()) or type(e).__name__
-        print(f"error: {msg}", file=sys.stderr, flush=True)
-        sys.exit(2)
-    except NUMERICAL_ERRORS as e:
-        if _debug():
-            raise
-        msg = " ".join(str(e).split()) or type(e).__name__
-        print(
-            f"error: numerical failure ({type(e).__name__}): {msg}. Nothing was written as a "
-            "result. Try dtype=float64, a larger task.regularization.strength or a smaller "
-            "optimizer.epsilon; TORCH_DEMOOPT_DEBUG=1 shows the traceback.",
-            file=sys.stderr,
-            flush=True,
-        )
-        sys.exit(3)
+    metrics = run_guarded(lambda: run(cfg, run_dir), run_dir, ("result.pt", "metrics.json"))
     keys = (
         "collision_free_rate",
         "safety_free_rate",

@@ -18,6 +18,7 @@ the key), not here: the schema fixes names and types, the library fixes ranges.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -27,6 +28,7 @@ from torch_demoopt.baselines.stomp import StompConfig
 from torch_demoopt.distributions.fit import Regularization
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.optim.optimize import MergeConfig, OptimizerConfig, WindowConfig
+from torch_demoopt.optim.warm_start import WarmStartConfig
 from torch_demoopt.promp.pipeline import ProMPConfig
 
 __all__ = [
@@ -228,6 +230,11 @@ class Config:
     method: "reps" (this method) or "stomp" (the baseline, with `stomp`).
     stomp: STOMP's parameters (`StompConfig`, baselines/stomp.py), used by method=stomp.
     seed: seeds the torch.Generator of the run (optimisation, metrics, figures).
+    init: a previous run's ``result.pt`` to warm-start from (optim/warm_start.py): its
+        distribution and dual variables are the start, and only the windows whose expected
+        reward the new scene changes are re-optimised (`warm_start`); null: a cold start
+        from the demonstrations.
+    warm_start: how a warm start decides which windows to re-optimise (`WarmStartConfig`).
     dtype: "float64" or "float32".
     device: "cpu", "cuda" or "auto" (cuda when available).
     """
@@ -244,8 +251,62 @@ class Config:
     method: str = "reps"
     stomp: StompConfig = field(default_factory=StompConfig)
     seed: int = 0
+    init: Optional[str] = None  # noqa: UP045
+    warm_start: WarmStartConfig = field(default_factory=WarmStartConfig)
     dtype: str = "float64"
     device: str = "cpu"
+
+
+@dataclass
+class OnlineConfig:
+    """The online loop and its moving-obstacle demo (Hydra keys ``online.*``).
+
+    budget: wall-clock seconds per update, everything included [s].
+    reserve: time kept back from the optimisation for the ProMP and the check, at least [s].
+    iterations: REPS iterations per update at most.
+    check_samples: samples of the served ProMP for its collision-free rate.
+    rate: updates per second of simulated time [Hz].
+    duration: simulated time of the demo [s].
+    obstacle: the moving primitive (``{kind: sphere, radius: r}``; its ``center`` is set
+        along the path).
+    path_start, path_end: (3,) centre of the moving obstacle at t = 0 and t = duration [m].
+    scenario: a label for the run's metrics.
+    """
+
+    budget: float = 0.1
+    reserve: float = 0.015
+    iterations: int = 50
+    check_samples: int = 1000
+    rate: float = 10.0
+    duration: float = 4.0
+    obstacle: dict[str, Any] = field(default_factory=lambda: {"kind": "sphere", "radius": 0.05})
+    path_start: list[float] = field(default_factory=lambda: [-0.45, 0.24, 0.25])
+    path_end: list[float] = field(default_factory=lambda: [0.45, 0.24, 0.25])
+    scenario: str = "sphere under the lift"
+
+    def validate(self) -> None:
+        for key in ("budget", "rate", "duration"):
+            value = getattr(self, key)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise UserInputError(f"online.{key}={value!r} must be a number > 0")
+        if not (math.isfinite(self.reserve) and 0 <= self.reserve < self.budget):
+            raise UserInputError(
+                f"online.reserve={self.reserve} must be >= 0 and below online.budget={self.budget}"
+            )
+        if self.iterations < 1 or self.check_samples < 1:
+            raise UserInputError("online.iterations and online.check_samples must be >= 1")
+        for key in ("path_start", "path_end"):
+            value = list(getattr(self, key))
+            if len(value) != 3 or not all(math.isfinite(float(v)) for v in value):
+                raise UserInputError(f"online.{key}={value} must be 3 finite numbers [m]")
+
+
+@dataclass
+class OnlineRunConfig(Config):
+    """``experiments/online.py``: the experiment plus the online loop (`OnlineConfig`,
+    tasks/online.py: budget per update, the moving obstacle and its path)."""
+
+    online: OnlineConfig = field(default_factory=OnlineConfig)
 
 
 _GROUPS = {
@@ -287,5 +348,6 @@ def register_configs(cs: ConfigStore | None = None) -> None:
     """Store the schemas: ``base_config`` and ``<group>/base_<group>``. Idempotent."""
     cs = cs or ConfigStore.instance()
     cs.store(name="base_config", node=Config)
+    cs.store(name="base_online_config", node=OnlineRunConfig)
     for group, node in _GROUPS.items():
         cs.store(group=group, name=f"base_{group}", node=node)

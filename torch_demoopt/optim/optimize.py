@@ -19,6 +19,18 @@ Two ways to run the windows (``WindowConfig.coupled``):
   is optimised on its own; the windows are merged once at the end with ``merge.kind``.
 
 In both modes ``merge.kind`` builds the returned distribution from the final windows.
+
+**Warm start** (ours; the seed's "dynamic obstacles" future work, `optim.warm_start`):
+``init`` and ``eta_init`` continue from a previous result, and ``reoptimize`` names the
+windows to optimise; the others are *kept*: their step is replaced by their initial
+distribution in every consensus, so they act as boundary conditions, and a kept window
+that shares no step with a re-optimised one is returned exactly as it came in. (An
+iteration in which no rollout is penalised anywhere still takes the exact global step
+towards d described below, which moves every window: per window, the interpolations
+would lose the demos' correlations, measured: KL to d rising from 3800 to 5500 over 10
+updates after an obstacle left.) A
+``time_budget`` stops the loop early (status ``"time_budget"``) and returns the
+distribution whose rollouts scored best, as for an infeasible run.
 """
 
 from __future__ import annotations
@@ -99,7 +111,10 @@ class OptimizationResult:
     initial: the starting policy.
     windows: the final window distributions, batch (W,).
     history: per-iteration tensors (iterations,), keyed by TensorBoard tag.
-    status: "converged", "max_iterations", or "infeasible" when not one rollout of the last
+    status: "converged", "max_iterations", "time_budget" (stopped by `time_budget`; the
+        distribution whose rollouts scored the highest mean reward is returned),
+        "unchanged" (a warm start with no window to re-optimise: `final` is `init`), or
+        "infeasible" when not one rollout of the last
         `patience` iterations was free of penalties (meaningful for penalty rewards such as
         the obstacle hinge of eq. 3.2, whose rewards are zero where nothing is violated);
         an infeasible run returns the distribution whose rollouts scored the highest mean
@@ -117,6 +132,7 @@ class OptimizationResult:
     seconds: float
     merge: MergeInfo
     eta: Tensor = field(repr=False, default=None)
+    reoptimized: Tensor = field(repr=False, default=None)  # (W,) bool, windows optimised
 
     @property
     def converged(self) -> bool:
@@ -160,6 +176,9 @@ def optimize(
     callback: Callback | None = None,
     progress: bool = False,
     project: Callable[[Tensor], Tensor] | None = None,
+    eta_init: Tensor | None = None,
+    reoptimize: Tensor | None = None,
+    time_budget: float | None = None,
 ) -> OptimizationResult:
     """Optimise a trajectory distribution to maximise reward while staying close to `demos`.
 
@@ -175,6 +194,12 @@ def optimize(
             are evaluated and used, e.g. clipping to joint limits (the seed's section 3.3.2,
             as in STOMP: "the noisy rollouts are cut at the limits"); the weighted updates
             are then convex combinations of feasible rollouts.
+        eta_init: (W,) dual variables to start the dual solver from (a previous result's
+            `eta`); default: solved from scratch.
+        reoptimize: (W,) bool, the windows to optimise (coupled mode); the others keep
+            their distribution under `init` (module docstring). Default: all windows.
+        time_budget: wall-clock deadline [s] from the call: the loop stops (status
+            "time_budget") when another iteration as long as the last one would pass it.
     """
     config = config or OptimizerConfig()
     window = window or WindowConfig()
@@ -195,7 +220,14 @@ def optimize(
 
     q_global = q0
     q_w = q0.windows(windows.starts.to(demos.mean.device), S)
-    eta = None
+    q_w0 = q_w
+    eta_init = _check_window_vector(eta_init, W, "eta_init", torch.float)
+    if eta_init is not None:
+        eta_init = eta_init.to(dtype=demos.mean.dtype, device=demos.mean.device)
+    eta = eta_init
+    keep, exact = _kept_windows(reoptimize, windows, window.coupled, demos.mean.device)
+    if keep is not None and bool(keep.all()):  # a warm start with nothing to do
+        return _unchanged_result(demos, q0, q_w, windows, eta, start_time)
     best_reward, best_q_w = -math.inf, q_w
     hist: dict[str, list[float]] = {
         k: []
@@ -211,8 +243,10 @@ def optimize(
     }
     status = "max_iterations"
     it = 0
+    longest = 0.0  # the longest iteration so far [s]
     bar = tqdm(range(config.iterations), disable=not progress, desc="REPS", leave=False)
     for it in bar:
+        iteration_start = time.perf_counter()
         if window.coupled:
             x = q_global.sample(N, generator)  # (N, T, D)
             if project is not None:
@@ -239,7 +273,7 @@ def optimize(
             couple = None  # the seed's independent windows: nothing shared
             total_reward = reward.mean(1).sum() * T / (W * S)  # window sums, rescaled
         active = active.repeat_interleave(D, dim=-1)  # (W, m)
-        if float(total_reward) > best_reward:  # the policy these rollouts came from
+        if float(total_reward) >= best_reward:  # the policy these rollouts came from
             best_reward, best_q_w = float(total_reward), q_w
         if window.coupled and not bool(active.any()):
             # No sample is penalised anywhere: every window's update is its analytic
@@ -278,6 +312,11 @@ def optimize(
                 window.coupled,
             )
             eta = info.eta
+            if keep is not None:  # kept windows enter every consensus unchanged
+                k = keep[:, None]
+                new_mean = torch.where(k, q_w0.flat_mean, new_mean)
+                new_cov = torch.where(k[..., None], q_w0.covariance, new_cov)
+                eta = torch.where(keep, eta_init, eta) if eta_init is not None else eta
             if window.coupled:
                 q_global, _ = average_merge(new_mean, new_cov, windows, D)  # consensus
                 q_w = q_global.windows(windows.starts.to(demos.mean.device), S)
@@ -308,10 +347,20 @@ def optimize(
         if _converged(hist, config.patience, config.tol):
             status = "converged"
             break
+        if time_budget is not None:  # stop unless one more iteration as long as any so far fits
+            now = time.perf_counter()
+            longest = max(longest, now - iteration_start)
+            if now + longest > start_time + time_budget:
+                status = "time_budget"
+                break
     if max(hist["reward/free_fraction"][-config.patience :]) == 0.0:
         status = "infeasible"  # not one penalty-free rollout lately: the scene wins
         q_w = best_q_w  # return the best distribution found: highest expected reward
+    elif status == "time_budget":
+        q_w = best_q_w
     bar.close()
+    if exact is not None:  # bit-exact reuse of the windows the change did not reach
+        q_w = _restore(q_w, q_w0, exact)
 
     final, merge_info = merge_windows(
         merge.kind,
@@ -335,6 +384,79 @@ def optimize(
         seconds=time.perf_counter() - start_time,
         merge=merge_info,
         eta=eta,
+        reoptimized=None if keep is None else ~keep,
+    )
+
+
+def _check_window_vector(value: Tensor | None, W: int, what: str, kind) -> Tensor | None:  # noqa: N803
+    if value is None:
+        return None
+    value = torch.as_tensor(value)
+    if tuple(value.shape) != (W,):
+        raise UserInputError(
+            f"{what} must have one entry per window, shape ({W},), got {tuple(value.shape)}"
+        )
+    if kind is torch.float and not bool(torch.isfinite(value).all() and (value >= 0).all()):
+        raise UserInputError(f"{what} must be finite and >= 0")
+    return value
+
+
+def _kept_windows(
+    reoptimize: Tensor | None, windows: Windows, coupled: bool, device
+) -> tuple[Tensor | None, Tensor | None]:
+    """(keep, exact): windows not re-optimised, and those of them sharing no step with a
+    re-optimised window (returned bit-exactly). (None, None) when all are optimised."""
+    if reoptimize is None:
+        return None, None
+    reopt = _check_window_vector(reoptimize, windows.W, "reoptimize", bool).to(device)
+    if reopt.dtype != torch.bool:
+        raise UserInputError(f"reoptimize must be a bool tensor, got {reopt.dtype}")
+    if bool(reopt.all()):
+        return None, None
+    if not coupled:
+        raise UserInputError(
+            "reoptimize (a warm start of some windows) needs coupled windows (window.coupled=true)"
+        )
+    steps = windows.steps().to(device)  # (W, S)
+    touched = torch.zeros(windows.T, dtype=torch.bool, device=device)
+    touched[steps[reopt].reshape(-1)] = True
+    exact = ~reopt & ~touched[steps].any(-1)
+    return ~reopt, exact
+
+
+def _restore(
+    q_w: TrajectoryGaussian, q_w0: TrajectoryGaussian, exact: Tensor
+) -> TrajectoryGaussian:
+    e = exact[:, None, None]
+    mean = torch.where(e, q_w0.mean, q_w.mean)
+    cov = torch.where(e, q_w0.covariance, q_w.covariance)
+    return TrajectoryGaussian(mean, cov)
+
+
+def _unchanged_result(demos, q0, q_w, windows, eta, start_time) -> OptimizationResult:
+    empty = torch.zeros(0, dtype=torch.float64)
+    tags = (
+        "reward/mean",
+        "kl/demos",
+        "reps/eta",
+        "reps/ess",
+        "reps/kl_step",
+        "reps/step_fraction",
+        "reward/free_fraction",
+    )
+    return OptimizationResult(
+        final=q0,
+        demos=demos,
+        initial=q0,
+        windows=q_w,
+        window_starts=windows.starts,
+        history={k: empty for k in tags},
+        status="unchanged",
+        iterations=0,
+        seconds=time.perf_counter() - start_time,
+        merge=MergeInfo("unchanged"),
+        eta=eta,
+        reoptimized=torch.zeros(windows.W, dtype=torch.bool, device=q0.mean.device),
     )
 
 

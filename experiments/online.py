@@ -1,0 +1,243 @@
+"""Online re-optimisation while an obstacle moves (the Hydra entry point of the demo).
+
+    python experiments/online.py                      # sphere sweeping under the lift, setting A
+    python experiments/online.py online.budget=0.05 online.rate=20
+    python experiments/online.py 'online.path_start=[-0.45,0.24,0.30]' \
+        'online.path_end=[0.45,0.24,0.30]' online.scenario="sphere through the lift"
+    python experiments/online.py scene=pick_place_c    # the moving sphere over setting C
+
+The pick-and-place task of seed 4.3 (task space, window 3/15). The distribution is first
+optimised offline for the scene at t = 0 (the seed's offline step); then, at every update
+of the simulated clock (``online.rate`` per second for ``online.duration`` seconds), the
+sphere ``online.obstacle`` moves along its path from ``online.path_start`` to
+``online.path_end`` and `OnlineOptimizer.update` (torch_demoopt/tasks/online.py)
+warm-starts the optimisation, re-optimising only the windows the move reaches, within
+``online.budget`` seconds of wall time including the ProMP and its collision check.
+
+Written into the run's Hydra directory (outputs/online/<date>/<time>/):
+
+    online.json     one row per update: time, obstacle centre, wall time, iterations,
+                    re-optimised windows, collision-free rate of the served ProMP (and of it
+                    conditioned on each goal of promp.condition_on), KL to the demos
+    online.pt       the served distributions (weights_only-safe tensors): times (S,),
+                    centers (S, 3), means (S, T, 3), covariances (S, T*3, T*3)
+    online.png      wall time, collision-free rate and deviation over time (logger.figures)
+    online.gif      the served ProMP and the obstacle at every update (logger.figures)
+    events.out.*    TensorBoard: online/* scalars per update (logger.tensorboard)
+    metrics.json    the summary: budget met, steps below collision-free 0.99 (listed, with
+                    their times), wall-time statistics; written last
+
+Errors are reported as by experiments/optimize.py (one line, exit code 2 or 3).
+"""
+
+from __future__ import annotations
+
+import logging
+import statistics
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from torch_demoopt.cli import run_guarded, threads
+from torch_demoopt.config import register_configs
+from torch_demoopt.errors import UserInputError
+
+register_configs()
+log = logging.getLogger(__name__)
+
+BAR = 0.99  # the collision-free rate an update must reach (issue 7)
+
+
+def run(cfg: DictConfig, run_dir: Path) -> dict:
+    """Run the demo; returns the summary metrics (written to metrics.json)."""
+    from torch_demoopt.config.schema import check_choices
+    from torch_demoopt.io import atomic_path, write_json
+    from torch_demoopt.promp.pipeline import check_goal_ids, trajectory_gaussian
+    from torch_demoopt.tasks.online import OnlineOptimizer, moving_obstacle_scenes
+    from torch_demoopt.tasks.pick_place import build_pick_place_problem
+    from torch_demoopt.tracking import TensorBoardLogger
+
+    torch.set_num_threads(threads())
+    conf = OmegaConf.to_object(cfg)
+    check_choices(conf)
+    if conf.task.name != "pick_place" or conf.space != "task" or conf.method != "reps":
+        raise UserInputError(
+            "experiments/online.py runs the pick-and-place task in task space with this "
+            f"method: got task={conf.task.name}, space={conf.space}, method={conf.method}."
+        )
+    if conf.scene.source != "primitives":
+        raise UserInputError(
+            f"scene.source={conf.scene.source}: the online demo moves a primitive through a "
+            "scene of primitives; point-cloud scenes are updated with "
+            "torch_demoopt.scene.sdf_update (see benchmarks/sdf_update.py)."
+        )
+    conf.online.validate()
+    conf.warm_start.validate()
+    conf.promp.validate()
+    problem = build_pick_place_problem(conf)
+    goal_ids = check_goal_ids(conf.promp.condition_on, problem.goals.shape[0])
+    eps, weight = conf.scene.safety_radius, conf.scene.obstacle_weight
+    static = [dict(o) for o in conf.scene.obstacles]
+    times, scenes = moving_obstacle_scenes(static, conf.online, eps)
+    device = problem.demo_dist.mean.device
+    dtype = problem.demo_dist.mean.dtype
+    gen = torch.Generator(device=device).manual_seed(conf.seed)
+    fig_gen = torch.Generator(device=device).manual_seed(conf.seed + 2)
+    loop = OnlineOptimizer(
+        problem.demo_dist,
+        eps,
+        weight,
+        conf.online,
+        conf.optimizer,
+        conf.window,
+        conf.merge,
+        conf.promp,
+        conf.warm_start,
+        goals={k: problem.goals[k - 1] for k in goal_ids},
+        generator=gen,
+    )
+
+    def sdf_of(scene):
+        return lambda p: scene.analytic_sdf(p.to(dtype))
+
+    first = loop.initialize(sdf_of(scenes[0]))
+    log.info(
+        "offline start for t=0: %s after %d iterations, %.2f s",
+        first.status,
+        first.iterations,
+        first.seconds,
+    )
+    radius = float(conf.online.obstacle.get("radius", 0.0))
+    rows, frames, means, covs, centers = [], [], [], [], []
+    T = problem.demo_dist.T  # noqa: N806
+    tb = TensorBoardLogger(run_dir, conf.logger.tensorboard)
+    try:
+        for step, (t, scene) in enumerate(zip(times.tolist()[1:], scenes[1:], strict=True), 1):
+            up = loop.update(sdf_of(scene))
+            center = scene.obstacles[-1].center
+            row = {"step": step, "time": t, "center": list(center), **up.summary()}
+            rows.append(row)
+            tb.log_scalars(
+                step,
+                {
+                    "online/seconds": up.seconds,
+                    "online/iterations": up.iterations,
+                    "online/reoptimized_windows": up.reoptimized,
+                    "online/collision_free": up.collision_free,
+                    "kl/demos": up.kl_to_demos,
+                },
+            )
+            means.append(up.distribution.mean)
+            covs.append(up.distribution.covariance)
+            centers.append(torch.tensor(center, dtype=torch.float64))
+            if conf.logger.figures:
+                frames.append(
+                    {
+                        "center": torch.tensor(center),
+                        "radius": radius,
+                        "mean": trajectory_gaussian(up.promp, T).mean,
+                        "samples": trajectory_gaussian(up.promp, T).sample(20, fig_gen),
+                        "title": f"t = {t:.1f} s: {1e3 * up.seconds:.0f} ms, "
+                        f"{up.reoptimized}/{up.windows} windows, "
+                        f"collision-free {up.collision_free:.3f}",
+                    }
+                )
+            if not up.within_budget or up.collision_free < BAR:
+                log.warning(
+                    "t=%.1f s: %.0f ms, collision-free %.3f", t, 1e3 * up.seconds, up.collision_free
+                )
+        metrics = summarize(rows, conf, first)
+        with atomic_path(run_dir / "online.pt") as tmp:
+            torch.save(
+                {
+                    "times": times[1:].clone(),
+                    "centers": torch.stack(centers),
+                    "means": torch.stack(means).cpu(),
+                    "covariances": torch.stack(covs).cpu(),
+                },
+                tmp,
+            )
+        write_json(run_dir / "online.json", rows)
+        if conf.logger.figures:
+            from torch_demoopt.viz import save_figures
+            from torch_demoopt.viz.animation import save_gif
+            from torch_demoopt.viz.online import animate_online, plot_online
+
+            fig = plot_online(rows, conf.online.budget, BAR)
+            tb.log_figure("figures/online", fig)
+            save_figures(run_dir, {"online": fig})
+            anim = animate_online(frames, problem.demos.positions, static, eps)
+            save_gif(anim, run_dir / "online.gif", fps=conf.online.rate)
+        tb.log_hparams(OmegaConf.to_container(cfg, resolve=True), _scalars(metrics))
+        tb.flush()
+        write_json(run_dir / "metrics.json", metrics)
+    finally:
+        tb.close()
+    return metrics
+
+
+def summarize(rows: list[dict], conf, first) -> dict:
+    """The demo's summary: budget and collision-free bar, failing steps listed."""
+    seconds = [r["seconds"] for r in rows]
+    below = [
+        {"step": r["step"], "time": r["time"], "collision_free_rate": r["collision_free_rate"]}
+        for r in rows
+        if r["collision_free_rate"] < BAR
+    ]
+    over = [
+        {"step": r["step"], "time": r["time"], "seconds": r["seconds"]}
+        for r in rows
+        if not r["within_budget"]
+    ]
+    n = len(rows)
+    ordered = sorted(seconds)
+    return {
+        "scenario": conf.online.scenario,
+        "updates": n,
+        "budget_seconds": conf.online.budget,
+        "seconds_max": max(seconds),
+        "seconds_median": statistics.median(seconds),
+        "seconds_p95": ordered[min(n - 1, int(0.95 * n))],
+        "within_budget_fraction": 1.0 - len(over) / n,
+        "over_budget_steps": over,
+        "collision_free_bar": BAR,
+        "collision_free_fraction": 1.0 - len(below) / n,
+        "below_bar_steps": below,
+        "collision_free_rate_min": min(r["collision_free_rate"] for r in rows),
+        "iterations_mean": statistics.mean(r["iterations"] for r in rows),
+        "reoptimized_windows_mean": statistics.mean(r["reoptimized_windows"] for r in rows),
+        "windows": rows[0]["windows"],
+        "kl_to_demos_max": max(r["kl_to_demos"] for r in rows),
+        "max_deviation_max": max(r["max_deviation"] for r in rows),
+        "offline_start": {
+            "status": first.status,
+            "iterations": first.iterations,
+            "seconds": first.seconds,
+        },
+    }
+
+
+def _scalars(metrics: dict) -> dict:
+    return {k: v for k, v in metrics.items() if isinstance(v, (int, float)) and k != "updates"}
+
+
+@hydra.main(config_path="../conf", config_name="online", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    m = run_guarded(lambda: run(cfg, run_dir), run_dir, ("metrics.json",))
+    log.info(
+        "%d updates: max %.0f ms (budget %.0f ms), collision-free >= %.2f at %.0f%% of them -> %s",
+        m["updates"],
+        1e3 * m["seconds_max"],
+        1e3 * m["budget_seconds"],
+        BAR,
+        100 * m["collision_free_fraction"],
+        run_dir,
+    )
+
+
+if __name__ == "__main__":
+    main()
