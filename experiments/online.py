@@ -5,6 +5,7 @@
     python experiments/online.py 'online.path_start=[-0.45,0.24,0.30]' \
         'online.path_end=[0.45,0.24,0.30]' online.scenario="sphere through the lift"
     python experiments/online.py scene=pick_place_c    # the moving sphere over setting C
+    python experiments/online.py online.scene_source=point_cloud   # depth camera -> grid field
 
 The pick-and-place task of seed 4.3 (task space, window 3/15). The distribution is first
 optimised offline for the scene at t = 0 (the seed's offline step); then, at every update
@@ -13,6 +14,14 @@ sphere ``online.obstacle`` moves along its path from ``online.path_start`` to
 ``online.path_end`` and `OnlineOptimizer.update` (torch_demoopt/tasks/online.py)
 warm-starts the optimisation, re-optimising only the windows the move reaches, within
 ``online.budget`` seconds of wall time including the ProMP and its collision check.
+
+``online.scene_source=point_cloud`` runs the seed's sensor path instead of the exact
+distance: every update the synthetic depth camera scans the scene (the static background
+cast once and remembered, `scene.sdf_update.BackgroundScanner`; the scan is the sensor's
+time, reported as ``scan_seconds``), and the grid distance field is brought up to date
+only where the cloud changed (`IncrementalPointCloudSDF`, truncated at
+``online.truncation``; this counts against the budget, ``sdf_seconds``). The collision
+checks then read the grid field too.
 
 Written into the run's Hydra directory (outputs/online/<date>/<time>/):
 
@@ -71,8 +80,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     if conf.scene.source != "primitives":
         raise UserInputError(
             f"scene.source={conf.scene.source}: the online demo moves a primitive through a "
-            "scene of primitives; point-cloud scenes are updated with "
-            "torch_demoopt.scene.sdf_update (see benchmarks/sdf_update.py)."
+            "scene of primitives; for the sensor path use online.scene_source=point_cloud "
+            "(a synthetic depth camera scans that scene)."
         )
     conf.online.validate()
     conf.warm_start.validate()
@@ -83,7 +92,6 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     static = [dict(o) for o in conf.scene.obstacles]
     times, scenes = moving_obstacle_scenes(static, conf.online, eps)
     device = problem.demo_dist.mean.device
-    dtype = problem.demo_dist.mean.dtype
     gen = torch.Generator(device=device).manual_seed(conf.seed)
     fig_gen = torch.Generator(device=device).manual_seed(conf.seed + 2)
     loop = OnlineOptimizer(
@@ -100,10 +108,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         generator=gen,
     )
 
-    def sdf_of(scene):
-        return lambda p: scene.analytic_sdf(p.to(dtype))
-
-    first = loop.initialize(sdf_of(scenes[0]))
+    fields = _fields(conf, problem, scenes, static)
+    first = loop.initialize(fields(scenes[0])[0])
     log.info(
         "offline start for t=0: %s after %d iterations, %.2f s",
         first.status,
@@ -116,9 +122,11 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     tb = TensorBoardLogger(run_dir, conf.logger.tensorboard)
     try:
         for step, (t, scene) in enumerate(zip(times.tolist()[1:], scenes[1:], strict=True), 1):
-            up = loop.update(sdf_of(scene))
+            sdf, spent, scan = fields(scene)
+            up = loop.update(sdf, spent)
             center = scene.obstacles[-1].center
             row = {"step": step, "time": t, "center": list(center), **up.summary()}
+            row.update(sdf_seconds=spent, scan_seconds=scan)
             rows.append(row)
             tb.log_scalars(
                 step,
@@ -179,6 +187,46 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     return metrics
 
 
+def _fields(conf, problem, scenes, static):
+    """scene -> (distance field callable, seconds spent on it, seconds of the scan)."""
+    import time
+
+    dtype = problem.demo_dist.mean.dtype
+    if conf.online.scene_source == "primitives":
+
+        def exact(scene):
+            return (lambda p: scene.analytic_sdf(p.to(dtype))), 0.0, 0.0
+
+        return exact
+    from torch_demoopt.scene import Scene
+    from torch_demoopt.scene.sdf_update import BackgroundScanner, IncrementalPointCloudSDF
+    from torch_demoopt.tasks.pick_place import grid_bounds
+
+    fixed = Scene.from_config(static, 3, conf.scene.safety_radius).obstacles
+    scanner = BackgroundScanner(fixed)
+    lo, hi = grid_bounds(conf.scene, problem.demos.positions, scenes[0])
+    resolution = conf.scene.grid_resolution or 128
+    field = IncrementalPointCloudSDF(
+        scanner.scan(scenes[0].obstacles[len(fixed) :]),
+        lo,
+        hi,
+        resolution,
+        fill=conf.scene.fill,
+        truncation=conf.online.truncation,
+        dtype=dtype,
+    )
+    field.check_safety_radius(conf.scene.safety_radius)
+
+    def sensed(scene):
+        t0 = time.perf_counter()
+        cloud = scanner.scan(scene.obstacles[len(fixed) :])
+        t1 = time.perf_counter()
+        up = field.update(cloud)
+        return up.sdf, time.perf_counter() - t1, t1 - t0
+
+    return sensed
+
+
 def summarize(rows: list[dict], conf, first) -> dict:
     """The demo's summary: budget and collision-free bar, failing steps listed."""
     seconds = [r["seconds"] for r in rows]
@@ -196,6 +244,8 @@ def summarize(rows: list[dict], conf, first) -> dict:
     ordered = sorted(seconds)
     return {
         "scenario": conf.online.scenario,
+        "scene_source": conf.online.scene_source,
+        "sdf_seconds_max": max(r["sdf_seconds"] for r in rows),
         "updates": n,
         "budget_seconds": conf.online.budget,
         "seconds_max": max(seconds),

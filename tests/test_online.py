@@ -94,9 +94,28 @@ def test_online_demo_end_to_end(tmp_path):
 
 
 @pytest.mark.slow
+def test_online_demo_through_the_depth_camera(tmp_path):
+    """online.scene_source=point_cloud: scans, an incrementally updated grid field."""
+    run_dir = tmp_path / "online"
+    args = [*TINY_ONLINE, "online.scene_source=point_cloud", "scene.grid_resolution=32"]
+    proc = run_cli([*args, "logger.figures=false", f"hydra.run.dir={run_dir}"], script=ONLINE)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = json.loads((run_dir / "online.json").read_text())
+    assert len(rows) == 3
+    assert all(r["sdf_seconds"] > 0 and r["scan_seconds"] > 0 for r in rows)
+    assert all(r["seconds"] >= r["sdf_seconds"] for r in rows)  # the update counts it
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["scene_source"] == "point_cloud"
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "override,word",
-    [("online.budget=0", "online.budget"), ("scene=from_point_cloud", "point-cloud")],
+    [
+        ("online.budget=0", "online.budget"),
+        ("scene=from_point_cloud", "online.scene_source"),
+        ("online.scene_source=lidar", "online.scene_source"),
+    ],
 )
 def test_online_demo_bad_input(tmp_path, override, word):
     run_dir = tmp_path / "online"

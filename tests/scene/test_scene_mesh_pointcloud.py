@@ -318,3 +318,10 @@ def test_depth_camera_command_line_writes_a_cloud_of_a_scene_preset(tmp_path, ca
     pts = load_point_cloud(out)
     assert 0 < len(pts) <= 40 * 30 and "2 obstacles" in capsys.readouterr().out
     assert float(pts[:, 2].max()) == pytest.approx(0.34, abs=0.02)  # the wall's top is seen
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_in_memory_points_must_be_finite(bad):
+    pts = torch.tensor([[0.0, 0.0, 0.0], [0.1, bad, 0.1]], dtype=torch.float64)
+    with pytest.raises(UserInputError, match="point 1"):
+        occupancy_grid(pts, (-0.2, -0.2, -0.1), (0.2, 0.2, 0.3), 9)

@@ -271,6 +271,12 @@ class OnlineConfig:
         along the path).
     path_start, path_end: (3,) centre of the moving obstacle at t = 0 and t = duration [m].
     scenario: a label for the run's metrics.
+    scene_source: "primitives" (the exact analytic distance of the moving scene) or
+        "point_cloud" (the seed's sensor path: a synthetic depth-camera scan per update with
+        the static background remembered, `scene.sdf_update.BackgroundScanner`, and the grid
+        field updated only where the cloud changed, `IncrementalPointCloudSDF`; the scan is
+        the sensor's time, the field update counts against the budget).
+    truncation: of the point-cloud field [m] (`scene.sdf_update.required_truncation`).
     """
 
     budget: float = 0.1
@@ -283,6 +289,8 @@ class OnlineConfig:
     path_start: list[float] = field(default_factory=lambda: [-0.45, 0.24, 0.25])
     path_end: list[float] = field(default_factory=lambda: [0.45, 0.24, 0.25])
     scenario: str = "sphere under the lift"
+    scene_source: str = "primitives"
+    truncation: float = 0.1
 
     def validate(self) -> None:
         for key in ("budget", "rate", "duration"):
@@ -292,6 +300,11 @@ class OnlineConfig:
         if not (math.isfinite(self.reserve) and 0 <= self.reserve < self.budget):
             raise UserInputError(
                 f"online.reserve={self.reserve} must be >= 0 and below online.budget={self.budget}"
+            )
+        if self.scene_source not in ("primitives", "point_cloud"):
+            raise UserInputError(
+                f"online.scene_source={self.scene_source!r} is unknown; choose one of "
+                "['primitives', 'point_cloud']"
             )
         if self.iterations < 1 or self.check_samples < 1:
             raise UserInputError("online.iterations and online.check_samples must be >= 1")

@@ -14,15 +14,25 @@ from torch_demoopt.scene.primitives import (
     union_sdf,
 )
 from torch_demoopt.scene.scene import Scene
+from torch_demoopt.scene.sdf_update import (
+    BackgroundScanner,
+    IncrementalPointCloudSDF,
+    SDFUpdate,
+    required_truncation,
+)
 
 __all__ = [
     "FAR_DISTANCE",
+    "BackgroundScanner",
     "Box",
     "Circle",
     "GridSDF",
+    "IncrementalPointCloudSDF",
     "Primitive",
+    "SDFUpdate",
     "Scene",
     "Sphere",
     "primitive_from_dict",
+    "required_truncation",
     "union_sdf",
 ]

@@ -324,6 +324,13 @@ def occupancy_grid(
     p = np.asarray(torch.as_tensor(points).detach().cpu(), dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
         raise UserInputError(f"points must have shape (P, 3), got {tuple(p.shape)}.")
+    bad = ~np.isfinite(p).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise UserInputError(
+            f"{int(bad.sum())} of the {len(p)} points are NaN or infinite (first: point {i}, "
+            f"{p[i].tolist()}); drop them before building the grid."
+        )
     lo_a, hi_a, n = np.array(lo), np.array(hi), np.array(res)
     spacing = (hi_a - lo_a) / (n - 1)
     idx = np.rint((p - lo_a) / spacing)  # (P, 3) nearest vertex, (x, y, z)

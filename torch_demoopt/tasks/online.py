@@ -169,18 +169,20 @@ class OnlineOptimizer:
         """Make `result` the current distribution (and its reward the one to compare to)."""
         self.distribution, self.eta, self._reward = result.final, result.eta, reward
 
-    def update(self, sdf) -> OnlineUpdate:
+    def update(self, sdf, spent: float = 0.0) -> OnlineUpdate:
         """Re-optimise for a new distance field within the budget; serve its ProMP.
 
         Args:
             sdf: callable (..., D) points -> (...) signed distance [world units] of the
                 current scene (`Scene.analytic_sdf`, a `GridSDF`, ...).
+            spent: seconds of this update's budget already used before the call (e.g.
+                bringing the distance field up to date) [s]; counted in `seconds`.
         Returns:
             `OnlineUpdate`.
         """
-        start = time.perf_counter()
+        start = time.perf_counter() - spent
         reward = self.reward(sdf)
-        budget = self.online.budget - max(self._post_seconds, self.online.reserve)
+        budget = self.online.budget - max(self._post_seconds, self.online.reserve) - spent
         config = dataclasses.replace(self.optimizer, iterations=self.online.iterations)
         if self.distribution is None:
             result = optimize(
@@ -190,7 +192,7 @@ class OnlineOptimizer:
                 self.window,
                 self.merge,
                 generator=self.generator,
-                time_budget=budget,
+                time_budget=max(budget, 0.0),
             )
         else:
             result = warm_start(
@@ -204,7 +206,7 @@ class OnlineOptimizer:
                 merge=self.merge,
                 warm=self.warm,
                 generator=self.generator,
-                time_budget=budget - (time.perf_counter() - start),
+                time_budget=max(budget - (time.perf_counter() - start - spent), 0.0),
                 unsettled=self._unsettled,
             )
         optimized = time.perf_counter()
@@ -234,7 +236,7 @@ class OnlineOptimizer:
             promp=promp,
             distribution=result.final,
             seconds=end - start,
-            optimize_seconds=optimized - start,
+            optimize_seconds=optimized - start - spent,
             iterations=result.iterations,
             status=result.status,
             reoptimized=n_windows if reopt is None else int(reopt.sum()),
