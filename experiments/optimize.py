@@ -272,7 +272,7 @@ def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> di
 
         conf.promp.validate()
         check_goal_ids(conf.promp.condition_on, goals.shape[0])
-    eps = conf.scene.safety_radius
+    eps = float(prob.obstacle_reward.safety_radius)  # robot.safety_radius or the scene's
     device = prob.demo_dist.mean.device
     T = prob.demo_dist.T  # noqa: N806
     sdf_base = prob.base.sdf_in_base(task_problem.sdf)

@@ -23,5 +23,11 @@ limit_margin: 0.05     # [rad]
 limit_weight: 100.0
 self_collision_weight: 0.0
 max_ik_residual: 0.001 # [m]
+# Clearance of the collision spheres beyond their surface [m] (eps of eq. 3.2 for the whole
+# arm). The spheres already enclose the links and the flange with margin, so 3 cm; the
+# pick-and-place scenes' 5 cm is room around a bare wrist *point*. Measured with 5 cm here:
+# setting C 0.985 instead of 0.968 whole-arm collision-free, but D pushed to its joint
+# limits (joint_limit_rate 0.997 < 0.999).
+safety_radius: 0.03
 min_joint_std: 0.01    # [rad]
 ik_samples: 100

@@ -12,7 +12,7 @@ path: null               # required
 scale: 1.0               # file units -> metres (0.001 for mm)
 fill: columns            # columns (camera looking down) | holes (closed scans) | none
 obstacles: []
-safety_radius: 0.03
+safety_radius: 0.05
 obstacle_weight: 100.0
 grid_lower: [-0.5, -0.2, -0.06]
 grid_upper: [0.5, 0.7, 0.6]

@@ -9,7 +9,10 @@ defaults:
 
 obstacles:
   - {kind: box, center: [0.0, 0.25, -0.02], size: [0.9, 0.8, 0.04]}   # table top
-safety_radius: 0.03        # eps_dist [m]
+# eps_dist [m]: the demonstrations are the path of the wrist marker; the hand and the ball
+# it carries reach about 5 cm around it. Measured (benchmarks/pick_place.md): with 3 cm
+# setting C keeps 1.2 % of its samples in collision (0.988), with 5 cm 0.5 % (0.995).
+safety_radius: 0.05
 obstacle_weight: 100.0
 source: primitives
 grid_lower: [-0.5, -0.2, -0.06]

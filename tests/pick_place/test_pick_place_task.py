@@ -76,7 +76,7 @@ def test_scenes_a_to_d_meet_the_demonstrations_as_documented():
     assert (d < eps).all() and int((d < 0).sum()) >= 8
     d, names, _ = min_clearance("c")  # only the demos to box 5
     to5 = torch.tensor([n.startswith("box5") for n in names])
-    assert (d[to5] < eps).all() and (d[~to5] > 3 * eps).all()
+    assert (d[to5] < eps).all() and (d[~to5] > 0.09).all()  # "the others stay > 9 cm away"
     d, _, _ = min_clearance("d")  # the turned box: every demo within eps
     assert (d < eps).all() and (d < 0).any()
 

@@ -178,6 +178,10 @@ class RobotConfig:
     self_collision_weight: weight of self-collision between non-adjacent links (0: off).
     max_ik_residual: largest accepted IK error of a demonstration point [world units].
     min_joint_std: variance floor of the joint-space demo distribution per joint [rad].
+    safety_radius: clearance the collision spheres keep from the obstacles (eps of eq. 3.2
+        for the whole-arm reward and metrics) [world units]; null: ``scene.safety_radius``.
+        The spheres already model the arm's volume, whereas a task-space end-effector point
+        (the demonstrated wrist) needs room for the hand and what it carries.
     ik_samples: space=task: samples of the optimised distribution mapped to joints by IK
         for the robot metrics (the mean is always mapped).
     """
@@ -200,6 +204,7 @@ class RobotConfig:
     self_collision_weight: float = 0.0
     max_ik_residual: float = 1e-3
     min_joint_std: float = 0.01
+    safety_radius: Optional[float] = None  # noqa: UP045
     ik_samples: int = 100
 
 

@@ -203,6 +203,22 @@ def base_pose(rc: RobotConfig, task: str, dim: int, dtype=torch.float64, device=
     return BaseFrame(R, torch.tensor(pos, dtype=dtype, device=device))
 
 
+def arm_safety_radius(cfg) -> float:
+    """eps of the whole-arm reward and metrics: ``robot.safety_radius``, else the scene's.
+
+    Raises:
+        UserInputError: robot.safety_radius not a number > 0.
+    """
+    value = cfg.robot.safety_radius
+    if value is None:
+        return float(cfg.scene.safety_radius)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+        math.isfinite(value) and value > 0
+    ):
+        raise UserInputError(f"robot.safety_radius={value!r} must be a number > 0 [m] or null.")
+    return float(value)
+
+
 def build_robot(cfg, dim: int, task: str | None = None) -> RobotSetup:
     """The robot, its spheres, base pose and IK start from ``robot.*``.
 
@@ -354,7 +370,7 @@ def build_joint_task(cfg, task_problem, setup: RobotSetup | None = None) -> Join
         demos,
         setup.spheres,
         task_problem.sdf,
-        cfg.scene.safety_radius,
+        arm_safety_radius(cfg),
         cfg.scene.obstacle_weight,
         q0=setup.q0,
         regularization=cfg.task.regularization,
@@ -588,7 +604,7 @@ def map_task_result(cfg, setup: RobotSetup, final, sdf, generator: torch.Generat
         mapped,
         setup.spheres,
         setup.base.sdf_in_base(sdf),
-        cfg.scene.safety_radius,
+        arm_safety_radius(cfg),
         cfg.robot.max_ik_residual,
     )
     return mapped, metrics
