@@ -147,3 +147,15 @@ def test_auto_grid_bounds_cover_demos_and_obstacles():
     p = build_pick_place_problem(cfg)
     lo, hi = p.scene.bounds_around(p.demos.positions, 0.0)
     assert (p.sdf.lower <= lo - 0.01 + 1e-12).all() and (p.sdf.upper >= hi + 0.01 - 1e-12).all()
+
+
+def test_the_arm_keeps_its_own_safety_radius():
+    """robot.safety_radius (the spheres' clearance) overrides the scene's; null falls back."""
+    from torch_demoopt.tasks.joint import arm_safety_radius
+
+    kuka = compose(["robot=kuka_iiwa14"])
+    assert kuka.scene.safety_radius == 0.05 and arm_safety_radius(kuka) == 0.03
+    assert arm_safety_radius(compose(["robot=kuka_iiwa14", "robot.safety_radius=null"])) == 0.05
+    for bad in ("-0.01", "0"):
+        with pytest.raises(UserInputError, match="robot.safety_radius"):
+            arm_safety_radius(compose(["robot=kuka_iiwa14", f"robot.safety_radius={bad}"]))
