@@ -56,6 +56,7 @@ from torch_demoopt.tasks.joint import (  # noqa: E402
 )
 
 HERE = Path(__file__).resolve().parent
+SEEDS = (0, 1, 2, 3, 4)
 TARGET_SECONDS = 2.0
 BATCHES = (1_000, 10_000, 100_000)
 
@@ -201,6 +202,13 @@ def main() -> None:
         print(f"KUKA setting {s.upper()} ...", flush=True)
         kuka[s] = _run_joint([*base, "space=joint"])
         kuka_task[s] = _run_task_ik(base)
+    spread = {}
+    for s in "bcd":  # the seed spread of the obstacle settings (A has nothing to avoid)
+        print(f"KUKA setting {s.upper()}, seeds {SEEDS} ...", flush=True)
+        base = ["task=pick_place", f"scene=pick_place_{s}", "robot=kuka_iiwa14", "space=joint"]
+        runs = [_run_joint([*base, f"seed={k}"]) for k in SEEDS]
+        keys = ("collision_free_rate", "joint_limit_rate", "kl_to_demos", "optimize_seconds")
+        spread[s] = {key: [r[key] for r in runs] for key in keys}
     print("letter ...", flush=True)
     letter = {
         "joint": _run_joint(["task=letter", "robot=planar_2link", "space=joint"]),
@@ -211,6 +219,7 @@ def main() -> None:
     res = {
         "kuka_joint": kuka,
         "kuka_task_ik": kuka_task,
+        "kuka_joint_seeds": {"seeds": list(SEEDS), **spread},
         "letter": letter,
         "fk": fk,
         "bases": {k: {"position": p, "rpy": r} for k, (p, r) in DEFAULT_BASES.items()},
@@ -258,6 +267,22 @@ def main() -> None:
             f"{m['joint_limit_rate']:.3f} {'>=' if m['joint_limit_rate'] >= 0.999 else '<'} "
             f"0.999; optimise {m['optimize_seconds']:.2f} s "
             f"{'<=' if ok_t else '>'} {TARGET_SECONDS} s"
+        )
+    md += [
+        "",
+        f"Over seeds {SEEDS[0]}-{SEEDS[-1]} (the optimiser's generator; everything else as above):",
+        "",
+        "| setting | whole-arm c.-f. mean | min | max | joint-limit rate mean | min |"
+        " runs meeting both bars | optimise [s] mean |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for s, v in spread.items():
+        cf, jl = v["collision_free_rate"], v["joint_limit_rate"]
+        both = sum(c >= 0.99 and j >= 0.999 for c, j in zip(cf, jl, strict=True))
+        md.append(
+            f"| {s.upper()} | {statistics.mean(cf):.3f} | {min(cf):.3f} | {max(cf):.3f} | "
+            f"{statistics.mean(jl):.4f} | {min(jl):.4f} | {both}/{len(cf)} | "
+            f"{statistics.mean(v['optimize_seconds']):.2f} |"
         )
     md += [
         "",

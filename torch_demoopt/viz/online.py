@@ -93,7 +93,7 @@ def animate_online(
     lo, hi = allp.min(0), allp.max(0)
     pad = 0.08 * float((hi - lo).max())
     lo, hi = lo - pad, hi + pad
-    fig, axes = _figure(1, 2, size=(11.0, 4.8))
+    fig, axes = _figure(1, 2, size=(11.0, 3.6))
     dyn = []
     for (name, h, v), ax in zip(_VIEWS, axes[0], strict=True):
         for o in static:
