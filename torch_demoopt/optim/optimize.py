@@ -10,8 +10,12 @@ Two ways to run the windows (``WindowConfig.coupled``):
   over its steps), its own dual, eta and update (all windows as one batched step), couples
   the windows' weights per obstacle encounter (`optim.coupling`: shared weights, one side
   of the obstacle), and re-assembles the W updated windows into one global Gaussian by a
-  consensus step: the averaging of eq. 3.25, repaired to the nearest positive definite
-  matrix. Every iteration therefore optimises the very distribution it samples from, and
+  consensus step (``WindowConfig.consensus``): by default (``"average"``) the averaging of
+  eq. 3.25, repaired to the nearest positive definite matrix; ``"global"`` instead takes
+  one update of the global Gaussian in information form from the windows' duals, capped
+  towards d by ``amax`` near obstacles (`optim.global_step`: it keeps the demos'
+  correlations, but misses collision-free 0.99 on some letters, so it is an option).
+  Every iteration therefore optimises the very distribution it samples from, and
   the windows cannot drift apart. Measured on LASA heee (window 11, obstacle on the demo
   mean): re-assembling with the Gauss-Markov ``chain`` instead amplifies the remaining
   small disagreements through its regressions (collision-free 0.29 against 0.997).
@@ -48,6 +52,7 @@ from torch_demoopt.distributions.fit import uncorrelated_start
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.optim.coupling import shared_weights
+from torch_demoopt.optim.global_step import GlobalConsensus
 from torch_demoopt.optim.merge import MERGES, MergeInfo, average_merge, chain_merge, merge_windows
 from torch_demoopt.optim.reps import DemoTarget, reps_step
 from torch_demoopt.optim.windows import Windows
@@ -81,15 +86,24 @@ class OptimizerConfig:
     patience: int = 10
 
 
+CONSENSUS = ("average", "global")
+
+
 @dataclass
 class WindowConfig:
     """size: points (11) or fraction of T ("3/15"); stride: steps between window starts;
     coupled: optimise all windows on shared samples of one global policy (ours) or
-    independently (the seed)."""
+    independently (the seed);
+    consensus (coupled only): how the window updates become the next global policy,
+    "average" (eq. 3.25 + nearest-PD repair) or "global" (`optim.global_step`);
+    amax: with "global", the largest a = B / (B + eta) a window that sees a penalty takes
+    towards d per iteration, in (0, 1] (1: no cap)."""
 
     size: str = "11"
     stride: int = 1
     coupled: bool = True
+    consensus: str = "average"
+    amax: float = 0.01
 
 
 @dataclass
@@ -152,6 +166,27 @@ def validate(
     if config.patience < 1 or config.tol < 0:
         raise UserInputError("optimizer.patience must be >= 1 and optimizer.tol >= 0")
     windows = Windows.build(T, window.size, window.stride)
+    if window.consensus not in CONSENSUS:
+        raise UserInputError(
+            f"window.consensus={window.consensus!r} is unknown; choose one of {list(CONSENSUS)}"
+        )
+    if window.consensus == "global" and not window.coupled:
+        raise UserInputError(
+            "window.consensus='global' needs window.coupled=true: independent windows are "
+            "merged once at the end (merge.kind) and have no consensus step"
+        )
+    amax = window.amax
+    if not (
+        isinstance(amax, (int, float))
+        and not isinstance(amax, bool)
+        and math.isfinite(amax)
+        and 0.0 < amax <= 1.0
+    ):
+        raise UserInputError(
+            f"window.amax={amax!r} must be a number in (0, 1]: the largest exponent "
+            f"B / (B + eta) towards the demonstrations that a window seeing a penalty takes "
+            f"per iteration with window.consensus=global (default 0.01; 1: no cap)"
+        )
     dim = windows.size * D
     if config.samples <= dim:
         raise UserInputError(
@@ -228,6 +263,9 @@ def optimize(
     keep, exact = _kept_windows(reoptimize, windows, window.coupled, demos.mean.device)
     if keep is not None and bool(keep.all()):  # a warm start with nothing to do
         return _unchanged_result(demos, q0, q_w, windows, eta, start_time)
+    consensus = None
+    if window.coupled and window.consensus == "global":
+        consensus = GlobalConsensus.build(d_w, target, windows, window.amax, keep, q_w0, eta_init)
     best_reward, best_q_w = -math.inf, q_w
     hist: dict[str, list[float]] = {
         k: []
@@ -295,6 +333,11 @@ def optimize(
             )
             eta_global = info.eta
             q_global = TrajectoryGaussian.from_flat(new_mean[0], new_cov[0], D)
+            q_w = q_global.windows(windows.starts.to(demos.mean.device), S)
+            kl_d = q_global.kl(demos)
+        elif consensus is not None:  # window.consensus == "global"
+            q_global, info = consensus.step(x, r, q_global, config.B, config.epsilon, eta, couple)
+            eta = info.eta
             q_w = q_global.windows(windows.starts.to(demos.mean.device), S)
             kl_d = q_global.kl(demos)
         else:
