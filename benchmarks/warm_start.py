@@ -1,7 +1,8 @@
 """Warm start against cold start after a small obstacle move, and the online demo (issue 7).
 
 Part 1, **warm vs cold**. Pick-and-place (default config: T = 15, window 3/15, 200 samples,
-B = 1), static scene setting A plus one obstacle, analytic SDF. For each case the
+B = 1, safety radius 5 cm), static scene setting A plus one obstacle, analytic SDF. For each
+case the
 distribution is first optimised cold for the obstacle at its old place (100 iterations);
 then the obstacle moves by a few centimetres and both
 
@@ -47,22 +48,23 @@ REPO = HERE.parent
 CAPS = [0, 3, 5, 10, 20, 40, 100]
 SEEDS = [0, 1, 2]
 BAR = 0.99
+SAFETY = 0.05  # [m], the pick-and-place scenes' safety radius (conf/scene/pick_place_a.yaml)
 TABLE = {"kind": "box", "center": [0.0, 0.25, -0.02], "size": [0.9, 0.8, 0.04]}
 CASES = [  # name, obstacle before, obstacle after
     (
-        "sphere under the lift, 3 cm along x",
+        "sphere under the lift, 5 cm along x",
         {"kind": "sphere", "center": [-0.05, 0.24, 0.25], "radius": 0.05},
-        {"kind": "sphere", "center": [-0.02, 0.24, 0.25], "radius": 0.05},
+        {"kind": "sphere", "center": [0.0, 0.24, 0.25], "radius": 0.05},
     ),
     (
-        "setting C's block, 2 cm along -x",
+        "setting C's block, 5 cm along -x",
         {"kind": "box", "center": [0.24, 0.34, 0.25], "size": [0.16, 0.08, 0.5]},
-        {"kind": "box", "center": [0.22, 0.34, 0.25], "size": [0.16, 0.08, 0.5]},
+        {"kind": "box", "center": [0.19, 0.34, 0.25], "size": [0.16, 0.08, 0.5]},
     ),
     (
-        "setting B's wall, 2 cm higher",
+        "setting B's wall, 5 cm higher",
         {"kind": "box", "center": [0.0, 0.24, 0.17], "size": [0.72, 0.08, 0.34]},
-        {"kind": "box", "center": [0.0, 0.24, 0.18], "size": [0.72, 0.08, 0.36]},
+        {"kind": "box", "center": [0.0, 0.24, 0.195], "size": [0.72, 0.08, 0.39]},
     ),
 ]
 SCENARIOS = [
@@ -76,12 +78,12 @@ SCENARIOS = [
         ],
     ),
     (
-        "sphere through the lift, safety radius 0.05 m",
+        "sphere through the lift, safety radius 0.03 m",
         [
             "online.path_start=[-0.45,0.24,0.30]",
             "online.path_end=[0.45,0.24,0.30]",
-            "scene.safety_radius=0.05",
-            "online.scenario='sphere through the lift, safety radius 0.05 m'",
+            "scene.safety_radius=0.03",
+            "online.scenario='sphere through the lift, safety radius 0.03 m'",
         ],
     ),
     (
@@ -111,7 +113,7 @@ def problem():
 
 
 def scene_of(obstacle) -> Scene:
-    return Scene.from_config([TABLE, obstacle], 3, 0.03)
+    return Scene.from_config([TABLE, obstacle], 3, SAFETY)
 
 
 def quality(dist, scene: Scene, demos) -> tuple[float, float]:
@@ -125,8 +127,8 @@ def warm_vs_cold(prob) -> list[dict]:
     rows = []
     for name, before, after in CASES:
         old, new = scene_of(before), scene_of(after)
-        r_old = ObstacleReward(old.analytic_sdf, 0.03, 100.0)
-        r_new = ObstacleReward(new.analytic_sdf, 0.03, 100.0)
+        r_old = ObstacleReward(old.analytic_sdf, SAFETY, 100.0)
+        r_new = ObstacleReward(new.analytic_sdf, SAFETY, 100.0)
         per = {("warm", k): [] for k in CAPS} | {("cold", k): [] for k in CAPS if k > 0}
         reopt = []
         for seed in SEEDS:
@@ -303,7 +305,8 @@ def main() -> None:
     md = [
         "# Warm start vs cold start, and the online demo (benchmarks/warm_start.py)",
         "",
-        "Pick-and-place, default config (T = 15, window 3/15, 200 samples, B = 1), static scene "
+        "Pick-and-place, default config (T = 15, window 3/15, 200 samples, B = 1, safety "
+        "radius 5 cm), static scene "
         "setting A plus the obstacle, analytic SDF. Cold: from the demonstrations' uncorrelated "
         "start. Warm: `warm_start` from a 100-iteration cold result for the obstacle's old place. "
         f"Exactly k iterations (tol = 0); medians over {len(SEEDS)} seeds; collision-free rate of "
