@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from evaluate_letters import machine_info, markdown_table, source_fingerprint  # noqa: E402
 
 from torch_demoopt.config import register_configs  # noqa: E402
+from torch_demoopt.config.schema import check_choices  # noqa: E402
 from torch_demoopt.costs.obstacle import collision_free  # noqa: E402
 from torch_demoopt.metrics import compute_metrics, conditioned_metrics  # noqa: E402
 from torch_demoopt.optim.optimize import optimize  # noqa: E402
@@ -60,7 +61,9 @@ def compose(overrides: list[str]):
     register_configs()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = hydra_compose("config", overrides=overrides)
-    return OmegaConf.to_object(cfg)
+    conf = OmegaConf.to_object(cfg)
+    check_choices(conf)  # also resolves window.consensus=auto, as the entry point does
+    return conf
 
 
 def scan(setting: str) -> Path:

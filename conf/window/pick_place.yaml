@@ -6,5 +6,8 @@ defaults:
 size: "3/15"
 stride: 1
 coupled: true
-consensus: average  # coupled only: "average" (eq. 3.25 + PD repair) or "global" (optim/global_step.py)
+# coupled only: "average" (eq. 3.25 + PD repair), "global" (optim/global_step.py), or
+# "auto": global in joint space, average in task space (measured; config/schema.py
+# check_choices says why)
+consensus: auto
 amax: 0.01          # global: cap on a = B/(B+eta) in windows that see a penalty, in (0, 1]

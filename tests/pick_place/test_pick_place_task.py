@@ -159,3 +159,23 @@ def test_the_arm_keeps_its_own_safety_radius():
     for bad in ("-0.01", "0"):
         with pytest.raises(UserInputError, match="robot.safety_radius"):
             arm_safety_radius(compose(["robot=kuka_iiwa14", f"robot.safety_radius={bad}"]))
+
+
+def test_consensus_auto_is_global_in_joint_space_and_average_in_task_space():
+    from torch_demoopt.config.schema import check_choices
+    from torch_demoopt.optim.optimize import validate
+
+    for overrides, expected in (
+        ([], "average"),
+        (["robot=kuka_iiwa14"], "average"),  # task space + IK
+        (["robot=kuka_iiwa14", "space=joint"], "global"),
+        (["task=letter", "robot=planar_2link", "space=joint"], "global"),
+        (["robot=kuka_iiwa14", "space=joint", "window.consensus=average"], "average"),
+    ):
+        cfg = compose(overrides)
+        assert cfg.window.consensus in ("auto", "average")
+        check_choices(cfg)
+        assert cfg.window.consensus == expected, overrides
+    unresolved = compose([])
+    with pytest.raises(UserInputError, match="auto is resolved"):
+        validate(unresolved.optimizer, unresolved.window, unresolved.merge, 15, 3)

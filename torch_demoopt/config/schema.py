@@ -341,7 +341,15 @@ _GROUPS = {
 
 def check_choices(cfg: Config) -> None:
     """Check the string switches of a composed config: ``method``, ``space``, ``robot.name``
-    and their combinations.
+    and their combinations; resolve ``window.consensus=auto`` (in place).
+
+    ``auto`` (the configs' default) is ``global`` in joint space and ``average`` in task
+    space, as measured (benchmarks/consensus.md, benchmarks/joint_space.md): in joint space
+    the global step meets the whole-arm bars in every run (KUKA settings B-D, 3 seeds each:
+    collision-free >= 0.993, joint limits 1.000; the 2-link letter arm 0.995) where
+    averaging meets them in 4 of 15, with 3-20x lower KL to the demos; in task space it
+    misses collision-free 0.99 on 5 of the 10 letters and lets a ProMP conditioned on
+    pick-and-place box 5 in setting C collide (0.93).
 
     Raises:
         UserInputError: an unknown value (the message lists the choices), or space=joint
@@ -360,6 +368,8 @@ def check_choices(cfg: Config) -> None:
             "robot=kuka_iiwa14 (pick_place) or robot=urdf robot.urdf=<file> "
             "robot.ee_link=<link>."
         )
+    if cfg.window.consensus == "auto":
+        cfg.window.consensus = "global" if cfg.space == "joint" else "average"
 
 
 def register_configs(cs: ConfigStore | None = None) -> None:

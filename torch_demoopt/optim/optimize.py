@@ -166,6 +166,12 @@ def validate(
     if config.patience < 1 or config.tol < 0:
         raise UserInputError("optimizer.patience must be >= 1 and optimizer.tol >= 0")
     windows = Windows.build(T, window.size, window.stride)
+    if window.consensus == "auto":
+        raise UserInputError(
+            "window.consensus=auto is resolved from the experiment's space by "
+            "torch_demoopt.config.check_choices (the entry points call it); pass 'average' "
+            "or 'global' to optimize()"
+        )
     if window.consensus not in CONSENSUS:
         raise UserInputError(
             f"window.consensus={window.consensus!r} is unknown; choose one of {list(CONSENSUS)}"
