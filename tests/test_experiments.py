@@ -128,6 +128,17 @@ EXPECT = {
         "scene.obstacles.0.center": [-15.7, 13.9],
         "hydra.sweeper.params": {"window.size": "41,21,11,3"},
     },
+    "fig_3_18_two_link_ik": {
+        "task.name": "letter",
+        "robot.name": "planar_2link",
+        "space": "task",
+    },
+    "fig_3_20_joint_windows": {
+        "task.name": "letter",
+        "robot.name": "planar_2link",
+        "space": "joint",
+        "hydra.sweeper.params": {"window.size": "41,21,11,3"},
+    },
     "fig_4_24_pick_place": {
         "task.name": "pick_place",
         "promp.condition_on": [1, 2, 3, 4, 5],
@@ -159,6 +170,7 @@ TINY_SWEEP = {  # preset -> (swept key, the two values run)
         ],
     ),
     "fig_3_16_letter_windows": ("window.size", ["15", "3"]),
+    "fig_3_20_joint_windows": ("window.size", ["15", "3"]),
     "fig_4_24_pick_place": ("scene", ["pick_place_a", "pick_place_d"]),
 }
 TINY_EXTRA = {"fig_3_9_stomp": ["stomp.iterations=2", "stomp.rollouts=6"]}
