@@ -2,6 +2,7 @@
 
 import pytest
 import torch
+from toys import circle_reward, toy_demos
 
 from torch_demoopt.distributions.fit import fit_trajectory_gaussian
 from torch_demoopt.errors import UserInputError
@@ -22,23 +23,7 @@ CONFIG = OptimizerConfig(samples=80, iterations=40)
 
 @pytest.fixture(scope="module")
 def demos():
-    g = torch.Generator().manual_seed(0)
-    t = torch.linspace(0, 1, T, dtype=DT)
-    base = torch.stack([10 * t, 5 * torch.sin(torch.pi * t)], -1)  # (T, 2)
-    k = torch.randn(6, 1, 2, generator=g, dtype=DT)
-    bump = torch.sin(torch.pi * t)[None, :, None]
-    x = base + 1.0 * k * bump + 0.05 * torch.randn(6, T, 2, generator=g, dtype=DT)
-    return fit_trajectory_gaussian(x)
-
-
-def circle_reward(center, radius=0.4, eps=0.3, weight=100.0):
-    c = torch.tensor(center, dtype=DT)
-
-    def reward(x):
-        dist = (x - c).norm(dim=-1) - radius
-        return -weight * torch.clamp(eps - dist, min=0) / eps
-
-    return reward
+    return toy_demos(T)
 
 
 @pytest.fixture(scope="module")

@@ -57,6 +57,17 @@ from torch_demoopt.optim.merge import MERGES, MergeInfo, average_merge, chain_me
 from torch_demoopt.optim.reps import DemoTarget, reps_step
 from torch_demoopt.optim.windows import Windows
 
+# the per-iteration statistics of `OptimizationResult.history` (TensorBoard tags)
+HISTORY_TAGS = (
+    "reward/mean",
+    "kl/demos",
+    "reps/eta",
+    "reps/ess",
+    "reps/kl_step",
+    "reps/step_fraction",
+    "reward/free_fraction",
+)
+
 # per-step rewards: trajectories (N, T', D) -> (N, T'); must be pointwise in time
 RewardFn = Callable[[Tensor], Tensor]
 Callback = Callable[[int, dict, Tensor], None]
@@ -273,18 +284,7 @@ def optimize(
     if window.coupled and window.consensus == "global":
         consensus = GlobalConsensus.build(d_w, target, windows, window.amax, keep, q_w0, eta_init)
     best_reward, best_q_w = -math.inf, q_w
-    hist: dict[str, list[float]] = {
-        k: []
-        for k in (
-            "reward/mean",
-            "kl/demos",
-            "reps/eta",
-            "reps/ess",
-            "reps/kl_step",
-            "reps/step_fraction",
-            "reward/free_fraction",
-        )
-    }
+    hist: dict[str, list[float]] = {k: [] for k in HISTORY_TAGS}
     status = "max_iterations"
     it = 0
     longest = 0.0  # the longest iteration so far [s]
@@ -484,22 +484,13 @@ def _restore(
 
 def _unchanged_result(demos, q0, q_w, windows, eta, start_time) -> OptimizationResult:
     empty = torch.zeros(0, dtype=torch.float64)
-    tags = (
-        "reward/mean",
-        "kl/demos",
-        "reps/eta",
-        "reps/ess",
-        "reps/kl_step",
-        "reps/step_fraction",
-        "reward/free_fraction",
-    )
     return OptimizationResult(
         final=q0,
         demos=demos,
         initial=q0,
         windows=q_w,
         window_starts=windows.starts,
-        history={k: empty for k in tags},
+        history={k: empty for k in HISTORY_TAGS},
         status="unchanged",
         iterations=0,
         seconds=time.perf_counter() - start_time,

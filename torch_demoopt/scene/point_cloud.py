@@ -92,7 +92,7 @@ def _check_points(pts: np.ndarray, source: str) -> np.ndarray:
         i = int(np.flatnonzero(bad)[0])
         raise UserInputError(
             f"{source}: point {i} is {pts[i].tolist()} ({int(bad.sum())} non-finite point(s) in "
-            "all); drop invalid depth pixels (NaN/inf) before saving the cloud."
+            "all); drop invalid depth pixels (NaN/inf) first."
         )
     return pts
 
@@ -322,15 +322,7 @@ def occupancy_grid(
         raise UserInputError(f"scene.fill={fill!r} is unknown; choose one of {list(FILLS)}.")
     lo, hi, res = _grid(lower, upper, resolution)
     p = np.asarray(torch.as_tensor(points).detach().cpu(), dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise UserInputError(f"points must have shape (P, 3), got {tuple(p.shape)}.")
-    bad = ~np.isfinite(p).all(axis=1)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise UserInputError(
-            f"{int(bad.sum())} of the {len(p)} points are NaN or infinite (first: point {i}, "
-            f"{p[i].tolist()}); drop them before building the grid."
-        )
+    p = _check_points(p, "occupancy_grid")
     lo_a, hi_a, n = np.array(lo), np.array(hi), np.array(res)
     spacing = (hi_a - lo_a) / (n - 1)
     idx = np.rint((p - lo_a) / spacing)  # (P, 3) nearest vertex, (x, y, z)

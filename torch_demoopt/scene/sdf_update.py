@@ -96,7 +96,7 @@ from torch import Tensor
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.scene.depth_camera import DEFAULT_CAMERA, PinholeCamera, cast_rays
 from torch_demoopt.scene.grid_sdf import GridSDF
-from torch_demoopt.scene.point_cloud import FILLS, _grid, occupancy_grid
+from torch_demoopt.scene.point_cloud import FILLS, _check_points, _grid, occupancy_grid
 from torch_demoopt.scene.primitives import Primitive
 
 __all__ = [
@@ -131,23 +131,7 @@ def _points(points, where: str) -> np.ndarray:
         p = np.asarray(torch.as_tensor(points).detach().cpu())
     except (TypeError, ValueError, RuntimeError) as e:
         raise UserInputError(f"{where}: points must be a (P, 3) array of numbers ({e}).") from None
-    if p.dtype.kind not in "biuf":
-        raise UserInputError(f"{where}: points of type {p.dtype} are not numbers.")
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise UserInputError(
-            f"{where}: points must have shape (P, 3) with columns x, y, z, got {tuple(p.shape)}."
-        )
-    if p.shape[0] == 0:
-        raise UserInputError(f"{where}: the point cloud has no points.")
-    p = p.astype(np.float64, copy=False)
-    bad = ~np.isfinite(p).all(axis=1)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise UserInputError(
-            f"{where}: point {i} is {p[i].tolist()} ({int(bad.sum())} non-finite point(s) in "
-            "all); drop invalid depth pixels (NaN/inf) before passing the cloud."
-        )
-    return p
+    return _check_points(p, where)
 
 
 def required_truncation(
