@@ -47,18 +47,19 @@ benchmarks/compare_stomp.json.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import platform
 import statistics
-import subprocess
 import sys
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from evaluate_letters import machine_info, source_fingerprint  # noqa: E402
 
 from torch_demoopt.baselines import StompConfig, stomp, trajectory_metrics
 from torch_demoopt.costs import ObstacleReward, collision_free
@@ -258,33 +259,6 @@ def table(summary: dict[str, dict], columns=COLUMNS) -> str:
     for name, s in summary.items():
         rows.append(f"| {name} | " + " | ".join(fmt(s.get(k)) for k, _ in columns) + " |")
     return "\n".join([head, sep, *rows])
-
-
-def source_fingerprint() -> dict:
-    root = HERE.parent
-    digest = hashlib.sha256()
-    for f in sorted((root / "torch_demoopt").rglob("*.py")):
-        digest.update(f.relative_to(root).as_posix().encode())
-        digest.update(f.read_bytes())
-    out = {
-        "sources_sha256": digest.hexdigest()[:16],
-        "run_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    try:
-        git = ["git", "-C", str(root)]
-        out["git_head"] = subprocess.run(
-            [*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-        status = subprocess.run(
-            [*git, "status", "--porcelain", "--", "torch_demoopt"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout
-        out["dirty_library_files"] = [line[3:] for line in status.splitlines()]
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return out
 
 
 def claims(
@@ -520,12 +494,7 @@ def main() -> None:
         "runs": runs,
         "verdict": lines,
         "seconds_total": elapsed,
-        "machine": {
-            "python": sys.version.split()[0],
-            "torch": torch.__version__,
-            "platform": platform.platform(),
-            "torch_threads": torch.get_num_threads(),
-        },
+        "machine": machine_info(),
         "source": source_fingerprint(),
     }
     (HERE / "compare_stomp.json").write_text(

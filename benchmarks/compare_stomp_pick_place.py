@@ -70,6 +70,7 @@ from compare_stomp import (  # noqa: E402
     claims,
     fmt,
     jerk,
+    machine_info,
     ours_rows,
     row_names,
     run_ours_merges,
@@ -544,12 +545,7 @@ def main() -> None:
         "verdict": lines,
         "geometry_check": geometry,
         "seconds_total": elapsed,
-        "machine": {
-            "python": sys.version.split()[0],
-            "torch": torch.__version__,
-            "platform": platform.platform(),
-            "torch_threads": torch.get_num_threads(),
-        },
+        "machine": machine_info(),
         "source": source_fingerprint(),
     }
     (HERE / "compare_stomp_pick_place.json").write_text(
