@@ -146,6 +146,24 @@ def _median_seconds(fn, repeat: int = 7) -> float:
     return statistics.median(times)
 
 
+def letter_shapes_joint() -> dict:
+    """The 2-link arm on the 10 LASA shapes of the standard letter scene, joint space, both
+    window consensus kinds: shape -> consensus -> metrics."""
+    from evaluate_letters import SHAPES, letter_scene
+
+    out = {}
+    for shape in SHAPES:
+        c = letter_scene(shape)["center"].tolist()
+        obstacle = (
+            f"scene.obstacles=[{{kind: circle, center: [{c[0]:.4f}, {c[1]:.4f}], radius: 3}}]"
+        )
+        base = ["task=letter", f"task.shape={shape}", "robot=planar_2link", "space=joint", obstacle]
+        out[shape] = {
+            kind: _run_joint([*base, f"window.consensus={kind}"]) for kind in ("global", "average")
+        }
+    return out
+
+
 def fk_throughput() -> dict:
     chain = KinematicChain.from_urdf(IIWA14_URDF, "iiwa_link_ee")
     pk_chain = chain.pk_chain
@@ -214,6 +232,8 @@ def main() -> None:
         "joint": _run_joint(["task=letter", "robot=planar_2link", "space=joint"]),
         "task_ik": _run_task_ik(["task=letter", "robot=planar_2link"]),
     }
+    print("letters in joint space ...", flush=True)
+    letters_joint = letter_shapes_joint()
     print("FK throughput ...", flush=True)
     fk = fk_throughput()
     res = {
@@ -221,6 +241,7 @@ def main() -> None:
         "kuka_task_ik": kuka_task,
         "kuka_joint_seeds": {"seeds": list(SEEDS), **spread},
         "letter": letter,
+        "letters_joint": letters_joint,
         "fk": fk,
         "bases": {k: {"position": p, "rpy": r} for k, (p, r) in DEFAULT_BASES.items()},
         "target_seconds": TARGET_SECONDS,
@@ -317,6 +338,32 @@ def main() -> None:
         f"{_f(lt['mean_max_deviation'])} | {_f(lt['variance_ratio_far'])} | "
         f"{_f(lt['ik_max_error'], '{:.1e}')} | {_f(lt['kl_to_demos'], '{:.1f}')} | "
         f"{lt['optimize_seconds']:.2f} |",
+        "",
+        "## Planar 2-link arm, 10 LASA shapes, joint space (standard letter scene)",
+        "",
+        "Circle r = 3 mm on each shape's demo mean at t = 15, safety radius 1 mm, the arm's "
+        "standard base; default config apart from `window.consensus` (`global` is the "
+        "joint-space default, `auto`). Whole-arm collision-free rate (every sphere of both "
+        "links), end-effector collision-free rate, KL to the demos.",
+        "",
+        "| shape | global: whole-arm c.-f. | global: EE c.-f. | global: KL | average: whole-arm "
+        "c.-f. | average: EE c.-f. | average: KL |",
+        "|---|---|---|---|---|---|---|",
+        *[
+            f"| {shape} | "
+            + " | ".join(
+                f"{_f(r[k]['collision_free_rate'])} | {_f(r[k]['ee_collision_free_rate'])} | "
+                f"{_f(r[k]['kl_to_demos'], '{:.0f}')}"
+                for k in ("global", "average")
+            )
+            + " |"
+            for shape, r in letters_joint.items()
+        ],
+        "",
+        "Shapes at whole-arm collision-free >= 0.99: global "
+        f"{sum(r['global']['collision_free_rate'] >= 0.99 for r in letters_joint.values())}/10, "
+        "average "
+        f"{sum(r['average']['collision_free_rate'] >= 0.99 for r in letters_joint.values())}/10.",
         "",
         "## Forward kinematics of the iiwa (all link poses, float64)",
         "",
