@@ -12,11 +12,9 @@ The end-to-end runs are subprocesses (~4 s of imports each, ~40 s in all): marke
 
 import dataclasses
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
+import cli_helpers
 import pytest
 import torch
 import yaml
@@ -225,18 +223,7 @@ def test_preset_problem_builds(name):
 
 
 def run_cli(args, cwd):
-    env = {
-        k: v for k, v in os.environ.items() if k not in ("TORCH_DEMOOPT_DEBUG", "HYDRA_FULL_ERROR")
-    }
-    env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", MPLBACKEND="Agg")
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    return cli_helpers.run_cli(args, cwd=cwd, script=SCRIPT, timeout=600)
 
 
 @pytest.mark.slow

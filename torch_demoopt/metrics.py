@@ -316,13 +316,18 @@ def compute_metrics(
         "jerk_ratio",
     ):
         out[key] = finite_or_none(key, out[key], warns)
+    _optimisation_entries(out, result, warns)
+    return {k: out[k] for k in METRIC_KEYS}
+
+
+def _optimisation_entries(out: dict, result, warns: list[str]) -> None:
+    """The entries copied from the optimisation result, and the warnings, into `out`."""
     out["optimize_seconds"] = finite_or_none("optimize_seconds", result.seconds, warns)
     out["iterations"] = int(result.iterations)
     out["status"] = str(result.status)
     out["converged"] = out["status"] == "converged"
     out["merge_repaired"] = bool(result.merge.repaired)
     out["warnings"] = warns
-    return {k: out[k] for k in METRIC_KEYS}
 
 
 def conditioned_metrics(
@@ -495,12 +500,7 @@ def joint_metrics(
 
     for key in JOINT_METRIC_KEYS[: JOINT_METRIC_KEYS.index("optimize_seconds")]:
         out[key] = finite_or_none(key, out[key], warns)
-    out["optimize_seconds"] = finite_or_none("optimize_seconds", result.seconds, warns)
-    out["iterations"] = int(result.iterations)
-    out["status"] = str(result.status)
-    out["converged"] = out["status"] == "converged"
-    out["merge_repaired"] = bool(result.merge.repaired)
-    out["warnings"] = warns
+    _optimisation_entries(out, result, warns)
     return {k: out[k] for k in JOINT_METRIC_KEYS}
 
 
