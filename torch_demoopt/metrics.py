@@ -306,15 +306,7 @@ def compute_metrics(
             out["jerk_ratio"] = None
             warns.append(f"jerk_ratio is null: T={final.T} < 4 has no third difference")
 
-    for key in (
-        "collision_free_rate",
-        "safety_free_rate",
-        "kl_to_demos",
-        "kl_to_demos_initial",
-        "mean_max_deviation",
-        "variance_ratio_far",
-        "jerk_ratio",
-    ):
+    for key in METRIC_KEYS[: METRIC_KEYS.index("optimize_seconds")]:
         out[key] = finite_or_none(key, out[key], warns)
     _optimisation_entries(out, result, warns)
     return {k: out[k] for k in METRIC_KEYS}
