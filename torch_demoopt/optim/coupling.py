@@ -84,23 +84,32 @@ def shared_weights(
 
     def couple(w: Tensor) -> Tensor:
         out = w.clone()
-        for t0, t1 in groups:
+        if not groups:
+            return out
+        overlaps, pooled, segs, means = [], [], [], []
+        probes = base_mean.expand(len(groups), *base_mean.shape).clone()  # (G, T, D)
+        for g, (t0, t1) in enumerate(groups):
             overlap = ((steps >= t0) & (steps < t1)).any(-1)  # (W,)
-            pooled = w[overlap].mean(0)  # (N,)
+            pool = w[overlap].mean(0)  # (N,)
             seg = x[:, t0:t1].reshape(x.shape[0], -1)  # (N, L*D)
-            mean = pooled @ seg
-            probe = base_mean.clone()
-            probe[t0:t1] = mean.reshape(t1 - t0, -1)
-            if bool((reward_fn(probe[None])[0, t0:t1] < 0).any()):
-                diff = seg - mean
-                cov = (diff * pooled[:, None]).T @ diff
+            mean = pool @ seg
+            probes[g, t0:t1] = mean.reshape(t1 - t0, -1)
+            overlaps.append(overlap), pooled.append(pool), segs.append(seg), means.append(mean)
+        # one reward call for every encounter's pooled mean (a call per encounter cost
+        # more than the rollouts' own call for the 7-DoF arm's forward kinematics)
+        probe_reward = reward_fn(probes)  # (G, T)
+        for g, (t0, t1) in enumerate(groups):
+            pool = pooled[g]
+            if bool((probe_reward[g, t0:t1] < 0).any()):
+                diff = segs[g] - means[g]
+                cov = (diff * pool[:, None]).T @ diff
                 axis = torch.linalg.eigh(cov)[1][:, -1]
                 side = diff @ axis > 0
-                if bool(pooled[side].sum() < pooled[~side].sum()):
+                if bool(pool[side].sum() < pool[~side].sum()):
                     side = ~side
-                pooled = pooled * side
-                pooled = pooled / pooled.sum()
-            out[overlap] = pooled
+                pool = pool * side
+                pool = pool / pool.sum()
+            out[overlaps[g]] = pool
         return out
 
     return couple

@@ -51,7 +51,6 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from torch_demoopt.distributions.gaussian import kl_divergence, weighted_moments
 from torch_demoopt.distributions.linalg import (
     cholesky,
     masked_inverse,
@@ -84,13 +83,16 @@ def reps_weights(f: Tensor, tau: Tensor) -> Tensor:
 
 
 def _weights_kl(f: Tensor, tau: Tensor) -> tuple[Tensor, Tensor]:
-    """KL(w || uniform) and Var_w(f) / tau^2 for the weights at tau."""
+    """KL(w || uniform) and Var_w(f) / tau^2 for the weights at tau.
+
+    Both from log w alone: KL = E_w[log w] + log N, and Var_w(f / tau) = Var_w(log w)
+    because log w = f / tau - const.
+    """
     logw = torch.log_softmax(f / tau[..., None], -1)
-    w = logw.exp()
-    kl = (w * logw).sum(-1) + math.log(f.shape[-1])
-    mean = (w * f).sum(-1, keepdim=True)
-    var = (w * (f - mean).square()).sum(-1)
-    return kl, var / tau.square()
+    wl = logw.exp() * logw
+    first = wl.sum(-1)  # E_w[log w]
+    second = (wl * logw).sum(-1)  # E_w[(log w)^2]
+    return first + math.log(f.shape[-1]), (second - first.square()).clamp_min(0.0)
 
 
 def solve_dual(
@@ -103,6 +105,14 @@ def solve_dual(
 ) -> Tensor:
     """eta* = argmin_{eta >= 0} of the dual (3.17), batched over windows.
 
+    Safeguarded Newton on g(s) = epsilon - KL(w_tau || uniform), s = log tau, which
+    increases with s (g'(s) = Var_w(f / tau) > 0). The bracket [lo, hi] starts as
+    [log B, log B + 60) (tau = B e^60 flattens any weights): every evaluation moves one of
+    its ends to s; a Newton step that leaves it is replaced by bisection, or, while no
+    upper end is known yet, by a step up by a factor 4 in tau. The start is the warm start (the previous iteration's eta) or the
+    large-tau estimate KL ~ Var(f) / (2 tau^2). It stops when |g| <= rtol epsilon or after
+    a Newton step shorter than 1e-4 (its error is then of order 1e-8).
+
     Args:
         f: (W, N) R_i + B (log d - log q)(x_i).
         eta_init: (W,) warm start (the previous iteration's eta).
@@ -110,32 +120,35 @@ def solve_dual(
         (W,) eta* >= 0.
     """
     W = f.shape[0]  # noqa: N806
-    tiny = f.new_tensor(1e-12 if f.dtype == torch.float64 else 1e-6)
+    tiny = 1e-12 if f.dtype == torch.float64 else 1e-6
     f = f - f.amax(-1, keepdim=True)  # the weights do not change; keeps exp finite
-    tau_min = torch.full((W,), max(B, 0.0), dtype=f.dtype, device=f.device).clamp_min(tiny)
+    tau_min = torch.full((W,), max(B, tiny), dtype=f.dtype, device=f.device)
     kl_min, _ = _weights_kl(f, tau_min)
     inactive = kl_min <= epsilon  # bound inactive at eta = 0 -> eta* = 0
-    # upper bracket: KL ~ Var(f) / (2 tau^2) for large tau; grow until KL < eps
-    spread = f.var(-1, unbiased=False).clamp_min(tiny)
-    hi = torch.maximum(tau_min, torch.sqrt(spread / (2 * epsilon)) * 2).log()
-    for _ in range(60):
-        kl_hi, _ = _weights_kl(f, hi.exp())
-        grow = (kl_hi > epsilon) & ~inactive
-        if not bool(grow.any()):
-            break
-        hi = torch.where(grow, hi + math.log(4.0), hi)
     lo = tau_min.log()
-    s = hi if eta_init is None else (B + eta_init).clamp_min(tiny).log().clamp(lo, hi)
+    hi = lo + 60.0  # no upper end known yet: tau e^60 above B, where every KL is ~0
+    if eta_init is None:
+        spread = f.var(-1, unbiased=False).clamp_min(tiny)
+        s = torch.maximum(tau_min, torch.sqrt(spread / (2 * epsilon))).log()
+    else:
+        s = (B + eta_init.to(f)).clamp_min(tiny).log().clamp_min(lo)
+    tol = rtol * epsilon
     for _ in range(max_iter):
         kl, dkl = _weights_kl(f, s.exp())  # g(s) = eps - kl, g'(s) = dkl
         g = epsilon - kl
-        lo = torch.where(g < 0, s, lo)
-        hi = torch.where(g >= 0, s, hi)
+        below = g < 0
+        lo = torch.where(below, s, lo)
+        hi = torch.where(below, hi, s)
         newton = s - g / dkl.clamp_min(tiny)
-        bad = ~torch.isfinite(newton) | (newton <= lo) | (newton >= hi)
-        s_new = torch.where(bad, 0.5 * (lo + hi), newton)
-        done = (g.abs() <= rtol * epsilon) | inactive | ((hi - lo) < 1e-12)
-        s = torch.where(done, s, s_new)
+        inside = (newton > lo) & (newton < hi)  # False for NaN too
+        upward = hi >= lo + 59.0  # still no upper end: step up by 4x in tau instead
+        fallback = torch.where(upward, s + math.log(4.0), 0.5 * (lo + hi))
+        done = (g.abs() <= tol) | inactive | ((hi - lo) < 1e-12)
+        s_new = torch.where(done, s, torch.where(inside, newton, fallback))
+        # a Newton step this short leaves an error of its square (quadratic convergence):
+        # take it without evaluating again
+        done = done | (inside & ((newton - s).abs() < 1e-4))
+        s = s_new
         if bool(done.all()):
             break
     eta = (s.exp() - B).clamp_min(0.0)
@@ -187,6 +200,28 @@ def _quadratic(x: Tensor, mean: Tensor, prec: Tensor) -> Tensor:
     return -0.5 * ((diff @ prec) * diff).sum(-1)
 
 
+def _log_ratio(diff: Tensor, delta: Tensor, prec_num: Tensor, prec_den: Tensor) -> Tensor:
+    """log N(x; mu + delta, P_num^-1) - log N(x; mu, P_den^-1) up to a per-window constant.
+
+    Args:
+        diff: (W, N, m) samples minus mu (the policy's mean: the samples are centred on it);
+        delta: (W, m) offset of the numerator's mean from mu;
+        prec_num, prec_den: (W, m, m) precisions (masked ones give active marginals).
+    Returns:
+        (W, N) -1/2 diff^T (P_num - P_den) diff + diff^T P_num delta.
+
+    The two quadratic forms of `_quadratic` expanded around the samples' own centre: one
+    batched product with the precision difference instead of two, and the centred samples
+    are computed once per REPS step for every ratio and the moments (benchmarks/run.py:
+    the quadratic forms were 29 % of a letter run). Centring on the policy mean keeps the
+    cancellation small: the samples lie a few standard deviations from it.
+    """
+    lin = (prec_num @ delta[..., None]).mT  # (W, 1, m)
+    # (diff (P_num - P_den) - 2 lin) . diff = quad - 2 lin . diff, in one fused product
+    y = torch.baddbmm(lin, diff, prec_num - prec_den, beta=-2.0)
+    return y.mul_(diff).sum(-1).mul_(-0.5)
+
+
 def reps_step(
     x: Tensor,
     reward: Tensor,
@@ -221,15 +256,25 @@ def reps_step(
     """
     chol_q = cholesky(q_cov, "policy covariance")
     prec_q = symmetrize(torch.cholesky_inverse(chol_q))
+    diff = x - q_mean[:, None, :]  # (W, N, m) the samples centred on q, shared below
     # log d - log q up to a per-window constant (irrelevant to eta* and the weights)
-    log_ratio = _quadratic(x, target.mean, target.prec) - _quadratic(x, q_mean, prec_q)
+    log_ratio = _log_ratio(diff, target.mean - q_mean, target.prec, prec_q)
     f = reward + B * log_ratio
     eta = solve_dual(f, B, epsilon, eta_init)
     tau = (B + eta).clamp_min(torch.finfo(x.dtype).tiny ** 0.5)
     g_mean, g_cov = interpolate(q_mean, prec_q, target, B / tau)
-    new_mean, new_cov, ess = rb_update(x, reward, active, q_mean, q_cov, g_mean, g_cov, tau, couple)
+    new_mean, new_cov, ess = rb_update(
+        x, reward, active, q_mean, q_cov, g_mean, g_cov, tau, couple, diff
+    )
     new_mean, new_cov, kl_step, frac = _kl_guard(
-        q_mean, q_cov, chol_q, new_mean, new_cov, epsilon if kl_guard else math.inf, shared_step
+        q_mean,
+        q_cov,
+        chol_q,
+        new_mean,
+        new_cov,
+        epsilon if kl_guard else math.inf,
+        shared_step,
+        prec_q,
     )
     info = StepInfo(eta=eta, ess=ess, kl_step=kl_step, step_fraction=frac, active=active.sum(-1))
     return new_mean, new_cov, info
@@ -264,6 +309,7 @@ def rb_update(
     g_cov: Tensor,
     tau: Tensor,
     couple: Callable[[Tensor], Tensor] | None = None,
+    diff: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """The Rao-Blackwellised fit: p = g_a(x_F | x_A) p(x_A), p(x_A) from weighted samples.
 
@@ -271,20 +317,29 @@ def rb_update(
         x: (W, N, m) samples from q; reward: (W, N); active: (W, m) bool;
         q_mean, q_cov: q per window; g_mean, g_cov: g_a per window; tau: (W,) B + eta;
         couple: optional hook on the normalised weights (see `reps_step`).
+        diff: (W, N, m) x - q_mean when the caller has it already.
     Returns:
         new mean (W, m), new covariance (W, m, m), effective sample size (W,).
     """
+    if diff is None:
+        diff = x - q_mean[:, None, :]
     prec_g_a = masked_inverse(g_cov, active)  # (W, m, m), zero off the active block
-    logw = (  # log g_a(x_A) - log q(x_A) up to a per-window constant (cancels in softmax)
-        reward / tau[:, None]
-        + _quadratic(x, g_mean, prec_g_a)
-        - _quadratic(x, q_mean, masked_inverse(q_cov, active))
+    # log g_a(x_A) - log q(x_A) up to a per-window constant (cancels in the softmax)
+    logw = reward / tau[:, None] + _log_ratio(
+        diff, g_mean - q_mean, prec_g_a, masked_inverse(q_cov, active)
     )
     w = torch.softmax(logw, -1)
     if couple is not None:
         w = couple(w)
+    w = w / w.sum(-1, keepdim=True)
     ess = 1.0 / w.square().sum(-1)
-    m_a, c_a = weighted_moments(x, w)
+    # weighted ML moments (eqs. 3.21-3.22, `weighted_moments`) from the centred samples:
+    # sum_i w_i (x_i - m)(x_i - m)^T = sum_i w_i d_i d_i^T - (m - mu_q)(m - mu_q)^T
+    shift = (w[:, None, :] @ diff)[:, 0]  # (W, m) weighted mean minus q's mean
+    z = (1.0 - w.square().sum(-1)).clamp_min(torch.finfo(x.dtype).eps)
+    second = (diff * w[..., None]).mT @ diff
+    c_a = symmetrize(second - shift[:, :, None] * shift[:, None, :]) / z[:, None, None]
+    m_a = q_mean + shift
     gain = g_cov @ prec_g_a  # (W, m, m), zero columns off A
     m_hat = torch.where(active, m_a, g_mean)
     new_mean = g_mean + (gain @ (m_hat - g_mean)[..., None])[..., 0]
@@ -304,13 +359,23 @@ def _kl_guard(
     p_cov: Tensor,
     epsilon: float,
     shared: bool = False,
+    prec_q: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Shorten steps whose KL(p || q) exceeds epsilon (moment interpolation towards q).
 
     The step p_t = (1 - t) q + t p in moments (mean, and covariance plus the spread of the
     means, so p_t is always a valid Gaussian) is halved until KL(p_t || q) <= epsilon, at
     most down to 1/32 and then to no step at all. `shared`: one t for all windows.
+    prec_q: q's precision (W, m, m) when the caller has it (else from `chol_q`).
+
+    KL (seed eq. 2.3) in precision form, 1/2 [tr(P_q S_p) + d^T P_q d - m + log|S_q| -
+    log|S_p|]: q's factors are computed once, p's Cholesky factor is the positive
+    definiteness test the loop needs anyway (fewer operations than `kl_divergence`).
     """
+    if prec_q is None:
+        prec_q = symmetrize(torch.cholesky_inverse(chol_q))
+    m = q_mean.shape[-1]
+    logdet_q = 2.0 * chol_q.diagonal(dim1=-2, dim2=-1).log().sum(-1)  # (W,)
     diff = p_mean - q_mean  # (W, m)
     limit = epsilon * (1 + 1e-6)
     mean, cov = p_mean, p_cov
@@ -318,7 +383,15 @@ def _kl_guard(
     while True:
         chol, info = torch.linalg.cholesky_ex(cov)
         ok = info == 0
-        kl = kl_divergence(mean, torch.where(ok[:, None, None], chol, chol_q), q_mean, chol_q)
+        delta = mean - q_mean
+        logdet_p = 2.0 * chol.diagonal(dim1=-2, dim2=-1).log().sum(-1)
+        kl = 0.5 * (
+            (prec_q * cov).sum((-2, -1))
+            + ((delta[:, None, :] @ prec_q)[:, 0] * delta).sum(-1)
+            - m
+            + logdet_q
+            - logdet_p
+        )
         kl = torch.where(ok, kl, torch.full_like(kl, math.inf))
         over = kl > limit
         if shared:

@@ -79,14 +79,34 @@ class Windows:
         prev_end = torch.cat([ends.new_zeros(1), torch.cummax(ends, 0).values[:-1]])
         return self.steps() < prev_end[:, None]
 
+    def _regular(self) -> int | None:
+        """The stride when the starts are 0, s, 2s, ... (a strided view can slice them)."""
+        starts = self.starts.tolist()
+        step = starts[1] - starts[0] if len(starts) > 1 else 1
+        if starts == list(range(0, step * len(starts), step)):
+            return step
+        return None
+
     def gather(self, x: Tensor) -> Tensor:
-        """Samples (N, T, D) -> per-window (W, N, S, D)."""
-        return x[:, self.steps().to(x.device)].transpose(0, 1)
+        """Samples (N, T, D) -> per-window (W, N, S, D).
+
+        A strided view of `x` where the starts allow it (stride 1 always does): indexing
+        copies every sample W times, which cost more than the REPS step's products on the
+        letter benchmark (0.5 ms of a 12 ms iteration). Callers that need a contiguous
+        tensor get one from their first arithmetic on it."""
+        step = self._regular()
+        if step is None:
+            return x[:, self.steps().to(x.device)].transpose(0, 1)
+        # unfold: (N, W, D, S) windows of `size` steps every `step` steps
+        return x.unfold(1, self.size, step)[:, : self.W].permute(1, 0, 3, 2)
 
     def sum_over_windows(self, per_step: Tensor) -> Tensor:
         """(N, T) per-step values -> (W, N) sums over each window's steps."""
-        steps = self.steps().to(per_step.device)  # (W, S)
-        return per_step[:, steps].sum(-1).T
+        step = self._regular()
+        if step is None:
+            steps = self.steps().to(per_step.device)  # (W, S)
+            return per_step[:, steps].sum(-1).T
+        return per_step.unfold(1, self.size, step)[:, : self.W].sum(-1).T
 
     def coverage(self) -> Tensor:
         """(T,) number of windows containing each step."""
