@@ -72,7 +72,7 @@ def _run_joint(overrides: list[str]) -> dict:
     before = prob.evaluate(prob.demo_dist, 1000, g)
     result = optimize(
         prob.demo_dist,
-        prob.reward_fn,
+        jt.reward_fn,  # whole-arm reward + the end-effector goal term
         conf.optimizer,
         conf.window,
         conf.merge,

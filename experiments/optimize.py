@@ -289,7 +289,7 @@ def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> di
         result = _optimize_logged(
             conf,
             prob.demo_dist,
-            prob.reward_fn,
+            jt.reward_fn,  # whole-arm reward, plus the end-effector goal term (robot.goal_*)
             lambda samples: robot_obstacle_cost(
                 prob.to_joint(samples), prob.spheres, sdf_base, eps, T
             ),
@@ -329,7 +329,7 @@ def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> di
 
         extra = {
             "demonstrations": _demos_dict(task_problem.demos),
-            "warm_start": warm_start_record(conf, result, prob.reward_fn, prob.project),
+            "warm_start": warm_start_record(conf, result, jt.reward_fn, prob.project),
             "robot": {
                 **setup.state_dict(),
                 "space": "joint",

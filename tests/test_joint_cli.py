@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 import torch
 from cli_helpers import run_cli
+from omegaconf import OmegaConf
 
 from torch_demoopt.metrics import (
     JOINT_CONDITIONED_KEYS,
@@ -181,8 +182,13 @@ def test_kuka_joint_trajectories_reach_the_demos_by_pytorch_kinematics(kuka_run)
     assert robot["name"] == "kuka_iiwa14" and len(robot["joint_names"]) == 7
     assert len(robot["sphere_radii"]) == 20  # the shipped sphere set, every link
     T = robot["T_world_base"]
-    pos, _ = DEFAULT_BASES["pick_place"]
-    torch.testing.assert_close(T[:3, 3], torch.tensor(pos, dtype=F64), atol=1e-12, rtol=0)
+    # conf/robot/kuka_iiwa14.yaml places the arm (robot.base); the yaw is the task's
+    pos = OmegaConf.load(SCRIPT.parents[1] / "conf" / "robot" / "kuka_iiwa14.yaml").base
+    _, (_, _, yaw) = DEFAULT_BASES["pick_place"]
+    torch.testing.assert_close(T[:3, 3], torch.tensor(list(pos), dtype=F64), atol=1e-12, rtol=0)
+    c, s = math.cos(yaw), math.sin(yaw)
+    R = torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=F64)
+    torch.testing.assert_close(T[:3, :3], R, atol=1e-12, rtol=0)
     qd = robot["demos_joint"]  # (K, T, 7)
     lo, hi = robot["lower"], robot["upper"]
     assert bool(((qd >= lo) & (qd <= hi)).all())

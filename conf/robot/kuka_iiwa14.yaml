@@ -10,8 +10,16 @@ name: kuka_iiwa14
 urdf: null             # null: the shipped iiwa14.urdf
 ee_link: iiwa_link_ee
 spheres: null          # null: the shipped spheres.yaml
-base: null             # null: the task's standard placement (pick_place: (0, -0.3, 0.12),
-base_rpy: null         # in front of the table on a pedestal, facing the boxes; tasks/joint.py)
+# Where the iiwa stands for pick_place: 0.05 m in front of the table's front edge on a 0.3 m
+# pedestal, facing the boxes (base_rpy null: the task's yaw of +90 deg). At the task's
+# standard placement (0, -0.3, 0.12) (tasks/joint.py) the arm is nearly stretched at the
+# boxes (0.86 of 0.95 m reach) and cannot bend over an obstacle: the largest whole-arm
+# clearance with the flange within 1 cm of a box (gradient search, 128-512 starts) is
+# < 0 for every box of setting B and for boxes 3 and 4 of D, so no default could reach
+# them collision-free. From here: B +0.014..+0.025 m, D +0.012..+0.076 m (C's box 5 stays
+# blocked by C's obstacle). 5 cm closer (y = -0.15) loses setting B's path (c.-f. 0.001).
+base: [0.0, -0.2, 0.3]
+base_rpy: null
 # IK start of the first demo point, in the base frame: A2 tipped forward, A4 folded, A6
 # tilting the flange down: an elbow-up pose reaching forward and down (+x of the base).
 # From it the IK'd pick-and-place demos stay >= 0.2 rad inside every limit (A2, A4, A6:
@@ -31,3 +39,16 @@ max_ik_residual: 0.001 # [m]
 safety_radius: 0.03
 min_joint_std: 0.01    # [rad]
 ik_samples: 100
+# End-effector goal term of the joint-space reward (tasks/joint.py, module docstring):
+# penalty 100 per step and std beyond 3 std (Mahalanobis) of the demos' end points (the
+# drop, step -1). Without it the arm got around the obstacles of B and D by moving the
+# flange 0.15 / 0.34 m off the demos' end. Not at the grasp (step 0) by default: on D the
+# demos' grasp posture collides (forearm against the box) and the hinge there collapsed
+# the start variance onto the hinge's border (KL to d 1177 instead of 803).
+goal_weight: 100.0
+goal_threshold: 3.0
+goal_steps: [-1]
+goal_min_std: 0.005  # [m], added to the demos' spread at those steps
+# ProMP stage: re-optimise each conditioned ProMP against the whole-arm reward (iterations;
+# tasks/joint.py refine_conditioned). Box 4 whole-arm c.-f. on C: 0.476 -> 0.999.
+refine_iterations: 30

@@ -184,6 +184,19 @@ class RobotConfig:
         (the demonstrated wrist) needs room for the hand and what it carries.
     ik_samples: space=task: samples of the optimised distribution mapped to joints by IK
         for the robot metrics (the mean is always mapped).
+    goal_weight: space=joint: weight of the end-effector goal term (costs/robot_obstacle.py
+        `EndEffectorGoalReward`): per step and std of Mahalanobis distance beyond
+        `goal_threshold` from the demos' positions at `goal_steps`;
+        0 switches it off. Needs coupled windows.
+    goal_threshold: Mahalanobis radius of that goal region without penalty [std].
+    goal_steps: time steps of the goal term (negative from the end): [0, -1] = where the
+        demos start (the grasp) and end (the drop).
+    goal_min_std: std added to the demos' spread at the goal steps [world units].
+    refine_iterations: space=joint, ProMP stage: iterations of a warm-started
+        re-optimisation of each conditioned ProMP against the whole-arm reward plus a goal
+        term at the conditioned goal (`goal_threshold` x ``promp.observation_std``), with
+        the conditioned distribution itself as d and start (tasks/joint.py
+        `refine_conditioned`); 0 switches it off.
     """
 
     name: str = "none"
@@ -206,6 +219,11 @@ class RobotConfig:
     min_joint_std: float = 0.01
     safety_radius: Optional[float] = None  # noqa: UP045
     ik_samples: int = 100
+    goal_weight: float = 0.0
+    goal_threshold: float = 3.0
+    goal_steps: list[int] = field(default_factory=lambda: [0, -1])
+    goal_min_std: float = 0.005
+    refine_iterations: int = 0
 
 
 @dataclass

@@ -14,6 +14,20 @@ the clearance between sphere pairs of non-adjacent links (``|c_i - c_j| - r_i - 
 
 Joint trajectories (N, T, D) are flattened to (N*T, D) for the FK kernel, which takes one
 batch axis; rewards are per time step (N, T) and pointwise in time.
+
+`EndEffectorGoalReward` is the task-space goal term of a joint-space reward (seed Sec. 3.1:
+R "could also be used to meet ... task specific constraints, which could be extracted out
+of the demonstration, such as via points"). At chosen time steps t it penalises the end
+effector leaving a Gaussian goal region N(m_t, C_t) (the demos' task-space marginal at t,
+or a conditioned goal), as a hinge on the Mahalanobis distance, in the same penalty form
+as eq. 3.2:
+
+    r_t = -weight * max(delta_t - threshold, 0),  delta_t = |C_t^(-1/2) (ee(q_t) - m_t)|.
+
+In joint space the KL to the demos does not see the end effector: the cheapest way around
+an obstacle near a goal can move the hand off the goal (measured on pick-and-place D: the
+flange ended 0.34 m from the demos' end). Unlike the other terms it depends on the absolute
+time index, so it needs whole trajectories (coupled windows).
 """
 
 from __future__ import annotations
@@ -28,7 +42,12 @@ from torch_demoopt.costs.obstacle import _check_number
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.robots.spheres import RobotSpheres
 
-__all__ = ["RobotObstacleReward", "robot_clearance", "robot_collision_free"]
+__all__ = [
+    "EndEffectorGoalReward",
+    "RobotObstacleReward",
+    "robot_clearance",
+    "robot_collision_free",
+]
 
 SDF = Callable[[torch.Tensor], torch.Tensor]
 
@@ -162,3 +181,108 @@ def robot_collision_free(
             ds = spheres.self_distances(q, self_pairs)  # (N, T, Q)
             ok &= (ds > 0).reshape(q.shape[0], -1).all(-1)
     return ok
+
+
+class EndEffectorGoalReward:
+    """Hinge on the end effector's Mahalanobis distance to goal regions (module docstring).
+
+    Args:
+        ee_fn: (..., D) joint angles [rad] -> (..., dim) end-effector positions [m] in the
+            frame of `mean` (e.g. `tasks.joint.end_effector_world` of a robot).
+        steps: G time steps (negative counts from the end, -1 = last).
+        mean: (G, dim) centres of the goal regions [m].
+        cov: (G, dim, dim) their covariances [m^2], positive definite.
+        horizon: T, the number of time steps of the trajectories the reward is called on.
+        threshold: Mahalanobis radius inside which there is no penalty [std], >= 0.
+        weight: penalty per step and std beyond `threshold` [reward units], >= 0.
+    """
+
+    def __init__(
+        self,
+        ee_fn: Callable[[torch.Tensor], torch.Tensor],
+        steps,
+        mean: torch.Tensor,
+        cov: torch.Tensor,
+        horizon: int,
+        threshold: float = 3.0,
+        weight: float = 100.0,
+    ):
+        if not callable(ee_fn):
+            raise UserInputError(f"EndEffectorGoalReward needs a callable ee_fn, got {ee_fn!r}.")
+        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+            raise UserInputError(f"goal reward horizon T={horizon!r} must be an integer >= 1.")
+        steps = [int(s) for s in steps]
+        bad = [s for s in steps if not -horizon <= s < horizon]
+        if bad or not steps:
+            raise UserInputError(
+                f"goal steps {steps} must be time steps in [-{horizon}, {horizon - 1}] "
+                f"(T = {horizon}; -1 is the last), at least one."
+            )
+        idx = [s % horizon for s in steps]
+        if len(set(idx)) != len(idx):
+            raise UserInputError(
+                f"goal steps {steps} name the same time step twice (T = {horizon})."
+            )
+        mean = torch.as_tensor(mean)
+        cov = torch.as_tensor(cov).to(mean)
+        G = len(idx)  # noqa: N806
+        if mean.ndim != 2 or mean.shape[0] != G or cov.shape != (G, mean.shape[1], mean.shape[1]):
+            raise UserInputError(
+                f"goal regions: mean must be ({G}, dim) and cov ({G}, dim, dim) for steps "
+                f"{steps}, got {tuple(mean.shape)} and {tuple(cov.shape)}."
+            )
+        chol, info = torch.linalg.cholesky_ex(0.5 * (cov + cov.transpose(-1, -2)))
+        if bool((info != 0).any()) or not bool(torch.isfinite(cov).all()):
+            raise UserInputError(
+                f"goal region covariance(s) at steps {[steps[i] for i in range(G) if info[i]]} "
+                "are not positive definite; regularise the demo distribution "
+                "(task.regularization) or give a goal std > 0."
+            )
+        self.ee_fn = ee_fn
+        self.steps = torch.tensor(idx, dtype=torch.long, device=mean.device)
+        self.mean = mean
+        self.chol = chol  # (G, dim, dim) lower, C = L L^T
+        self.horizon = horizon
+        self.threshold = _check_number(threshold, "goal threshold", False)
+        self.weight = _check_number(weight, "goal reward weight", False)
+
+    def __repr__(self) -> str:
+        return (
+            f"EndEffectorGoalReward(steps={self.steps.tolist()}, threshold={self.threshold}, "
+            f"weight={self.weight})"
+        )
+
+    def distance(self, q: torch.Tensor) -> torch.Tensor:
+        """Mahalanobis distances of the end effector to the goal regions.
+
+        Args:
+            q: (N, T, D) joint trajectories [rad].
+
+        Returns:
+            (N, G) delta [std].
+        """
+        if q.ndim < 2 or q.shape[-2] != self.horizon:
+            raise UserInputError(
+                f"the end-effector goal term needs whole trajectories of T = {self.horizon} "
+                f"steps (it knows the absolute time), got shape {tuple(q.shape)}; use coupled "
+                "windows (window.coupled=true) or set robot.goal_weight=0."
+            )
+        ee = self.ee_fn(q[..., self.steps.to(q.device), :])  # (N, G, dim)
+        e = (ee - self.mean.to(ee)).unsqueeze(-1)  # (N, G, dim, 1)
+        z = torch.linalg.solve_triangular(self.chol.to(ee), e, upper=False)
+        return z.squeeze(-1).norm(dim=-1)
+
+    def __call__(self, q: torch.Tensor) -> torch.Tensor:
+        """Rewards of every time step.
+
+        Args:
+            q: (N, T, D) joint trajectories [rad], cut at the limits as executed.
+
+        Returns:
+            (N, T) rewards <= 0 in q's dtype and device; non-zero only at the goal steps
+            where the end effector lies beyond `threshold` std of its goal region.
+        """
+        pen = self.weight * (self.distance(q) - self.threshold).clamp(min=0)  # (N, G)
+        out = q.new_zeros(q.shape[:-1])
+        out[..., self.steps.to(q.device)] = -pen
+        return out

@@ -306,6 +306,56 @@ class ChainFK:
             c = {k: v.to(dtype=like.dtype, device=like.device) for k, v in self._consts64.items()}
         return c
 
+    def frames(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Rotations and origins of all links, batch last ("structure of arrays").
+
+        Args:
+            q: (B, D) joint values [rad for revolute, m for prismatic joints]; the constants
+                are cast to its dtype and device.
+
+        Returns:
+            R (L, 3, 3, B) and t (L, 3, B): ``T_base_link = [R | t]``, links root first.
+
+        The batch is the last, contiguous axis, so a 3x3 product is 27 multiply-adds of
+        whole (B,) rows: much cheaper than B tiny matrix products (batched GEMM of 3x3
+        matrices runs at a small fraction of the machine's speed), and no per-link copy
+        into a padded (B, L, 4, 4) tensor (measured for the iiwa at B = 3000: 4.0 ms the
+        batch-first kernel, see benchmarks/joint_space.py for this one).
+        """
+        c = self._constants(q)
+        B = q.shape[0]
+        qt = q.transpose(0, 1)  # (D, B)
+        s, co = torch.sin(qt)[:, None, None], (1.0 - torch.cos(qt))[:, None, None]
+        # Revolute local rotations pre-multiplied by the origin rotation, all dofs at once.
+        A = (
+            c["rot_m"][..., None] + s * c["rot_k"][..., None] + co * c["rot_k2"][..., None]
+        )  # (D, 3, 3, B)
+        eye = torch.eye(3, dtype=q.dtype, device=q.device)[..., None].expand(3, 3, B)
+        rotations = [eye]
+        origins = [q.new_zeros(3, B)]
+        R = None  # None stands for the identity rotation of the root
+        p = origins[0]
+        for k, joint in enumerate(self.joints):
+            d = self._dof_of_step[k]
+            trans = c["trans"][k]
+            p = p + (trans[:, None] if R is None else (R * trans[None, :, None]).sum(1))
+            if joint.kind == "prismatic":  # translate along the axis given in the joint frame
+                a = c["axis_parent"][d]
+                step = a[:, None] if R is None else (R * a[None, :, None]).sum(1)
+                p = p + step * qt[d]
+            if joint.kind == "revolute":
+                R = A[d] if R is None else (R[:, :, None] * A[d][None]).sum(1)
+            elif not self._identity_rot[k]:
+                rot = c["rot"][k]
+                R = (
+                    rot[..., None].expand(3, 3, B)
+                    if R is None
+                    else (R[:, :, None] * rot[None, :, :, None]).sum(1)
+                )
+            rotations.append(eye if R is None else R)
+            origins.append(p)
+        return torch.stack(rotations), torch.stack(origins)
+
     def __call__(self, q: torch.Tensor) -> torch.Tensor:
         """Poses of all links.
 
@@ -316,37 +366,12 @@ class ChainFK:
         Returns:
             (B, L, 4, 4) ``T_base_link``, links root first.
         """
-        c = self._constants(q)
-        B = q.shape[0]
-        qt = q.transpose(0, 1)  # (D, B): dof-major, so each joint's slice is contiguous
-        s, co = torch.sin(qt), torch.cos(qt)
-        # Revolute local rotations pre-multiplied by the origin rotation, all dofs at once.
-        A = (
-            c["rot_m"].unsqueeze(1)
-            + s[..., None, None] * c["rot_k"].unsqueeze(1)
-            + (1.0 - co)[..., None, None] * c["rot_k2"].unsqueeze(1)
-        )  # (D, B, 3, 3)
-        # Filling a preallocated tensor is much cheaper than stacking/concatenating at the end.
-        out = q.new_zeros(B, len(self.joints) + 1, 4, 4)
-        out[:, :, 3, 3] = 1.0
-        out[:, 0, 0, 0] = out[:, 0, 1, 1] = out[:, 0, 2, 2] = 1.0
-        R = None  # None stands for the identity rotation of the root
-        p = q.new_zeros(B, 3)
-        for k, joint in enumerate(self.joints):
-            d = self._dof_of_step[k]
-            p = p + (c["trans"][k] if R is None else _matvec3(R, c["trans"][k]))
-            if joint.kind == "prismatic":  # translate along the axis given in the joint frame
-                a = c["axis_parent"][d]
-                p = p + (a if R is None else _matvec3(R, a)) * q[:, d : d + 1]
-            if joint.kind == "revolute":
-                R = A[d] if R is None else R @ A[d]
-            elif not self._identity_rot[k]:
-                R = c["rot"][k].expand(B, 3, 3) if R is None else R @ c["rot"][k]
-            if R is not None:
-                out[:, k + 1, :3, :3] = R
-            else:
-                out[:, k + 1, 0, 0] = out[:, k + 1, 1, 1] = out[:, k + 1, 2, 2] = 1.0
-            out[:, k + 1, :3, 3] = p
+        R, t = self.frames(q)  # (L, 3, 3, B), (L, 3, B)
+        B, L = q.shape[0], R.shape[0]
+        out = q.new_zeros(B, L, 4, 4)
+        out[..., :3, :3] = R.permute(3, 0, 1, 2)
+        out[..., :3, 3] = t.permute(2, 0, 1)
+        out[..., 3, 3] = 1.0
         return out
 
     def jacobian(self, q: torch.Tensor) -> torch.Tensor:

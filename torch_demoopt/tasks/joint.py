@@ -7,7 +7,8 @@ tasks/pick_place.py, whose builders are used unchanged):
       + robot (planar 2-link arm, the shipped KUKA LBR iiwa 14, or any URDF chain)
       + collision spheres on every link + where the robot stands (base pose)
       -> space=joint: `JointTask`: IK of every demo point, joint-space demo distribution,
-         per-joint normalisation, whole-arm obstacle reward (robots/joint_space.py)
+         per-joint normalisation, whole-arm obstacle reward (robots/joint_space.py), plus
+         the end-effector goal term (``robot.goal_*``, below)
       -> space=task:  the task-space result is mapped to joints afterwards
          (`robots.task_result_to_joint`), see experiments/optimize.py.
 
@@ -37,6 +38,26 @@ null); the seed does not say where its robots stood:
   of reach; at the table's height behind the front edge no configuration reaches the
   boxes of setting B collision-free (the forearm lies on the wall); beside the table or
   behind the boxes the arm runs into the joint limits or the table.
+
+Goals in joint space (ours; the seed optimises the KUKA in task space and leaves open how a
+joint-space optimisation keeps the hand on its goals):
+
+- **End-effector goal term** (``robot.goal_weight``, ``goal_threshold``, ``goal_steps``):
+  the joint-space reward gets `costs.robot_obstacle.EndEffectorGoalReward` on the
+  task-space demo distribution's marginals at the first and last step (the grasp and the
+  drop), a hinge beyond ``goal_threshold`` Mahalanobis std. The KL to the joint-space
+  demos does not see the hand: on setting D the cheapest way for the arm around the box
+  turned A1 by 0.4 rad and left the flange 0.34 m from the demos' end, outside their box
+  line. A hinge (a penalty only outside the demos' goal region, as eq. 3.2 is one only
+  inside eps) keeps the demos' spread along the boxes, so the ProMP can still be
+  conditioned on any of them; a pull of the whole distribution towards d at the end
+  would not help where d's own end configurations collide (B, D).
+- **Re-optimising the conditioned ProMP** (``robot.refine_iterations``): conditioning
+  through the linearised FK (`condition_on_end_effector`) moves the arm by the change the
+  distribution finds most likely, which knows nothing of obstacles; `refine_conditioned`
+  runs the optimiser again, warm-started at the conditioned distribution and with it as
+  d, on the whole-arm reward plus a goal term at the conditioned goal, so that the
+  result stays near the conditioned ProMP where nothing collides.
 """
 
 from __future__ import annotations
@@ -49,6 +70,7 @@ import torch
 from torch import Tensor
 
 from torch_demoopt.config.schema import RobotConfig
+from torch_demoopt.costs.robot_obstacle import EndEffectorGoalReward
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.robots import (
     IIWA14_SPHERES,
@@ -79,6 +101,7 @@ __all__ = [
     "joint_promp_stage",
     "link_points",
     "map_task_result",
+    "refine_conditioned",
     "world_jacobian",
 ]
 
@@ -212,8 +235,10 @@ def arm_safety_radius(cfg) -> float:
     value = cfg.robot.safety_radius
     if value is None:
         return float(cfg.scene.safety_radius)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-        math.isfinite(value) and value > 0
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not (math.isfinite(value) and value > 0)
     ):
         raise UserInputError(f"robot.safety_radius={value!r} must be a number > 0 [m] or null.")
     return float(value)
@@ -304,6 +329,8 @@ class JointTask:
         demo distribution, scene, task-space reward, sdf (and goals).
     setup: the robot.
     joint: the `JointSpaceProblem` (IK of the demos, normalisation, whole-arm reward).
+    goal: the end-effector goal term on joint angles [rad], or None (``robot.goal_weight``
+        = 0).
 
     `demo_dist`, `reward_fn` and `project` are what the optimiser takes (normalised joint
     trajectories (N, T, D)); `demos`, `scene`, `sdf`, `goals` are the task's.
@@ -312,6 +339,7 @@ class JointTask:
     task: object
     setup: RobotSetup
     joint: JointSpaceProblem
+    goal: EndEffectorGoalReward | None = None
 
     @property
     def demo_dist(self):
@@ -319,7 +347,14 @@ class JointTask:
 
     @property
     def reward_fn(self):
-        return self.joint.reward_fn
+        """(N, T, D) normalised trajectories -> (N, T): the whole-arm reward of `joint`
+        plus the goal term at the cut joint values."""
+        if self.goal is None:
+            return self.joint.reward_fn
+        return self._reward_with_goal
+
+    def _reward_with_goal(self, u: Tensor) -> Tensor:
+        return self.joint.reward_fn(u) + self.goal(self.joint.to_joint(u))
 
     @property
     def project(self):
@@ -383,7 +418,92 @@ def build_joint_task(cfg, task_problem, setup: RobotSetup | None = None) -> Join
         min_joint_std=rc.min_joint_std,
         base=setup.base,
     )
-    return JointTask(task=task_problem, setup=setup, joint=problem)
+    goal = demo_goal_reward(cfg, demos, setup)
+    return JointTask(task=task_problem, setup=setup, joint=problem, goal=goal)
+
+
+def _goal_settings(cfg) -> tuple[float, float]:
+    """(goal_weight, goal_threshold) of ``robot.*``, checked."""
+    rc = cfg.robot
+    values = []
+    for name in ("goal_weight", "goal_threshold"):
+        v = getattr(rc, name)
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, (int, float))
+            or not (math.isfinite(v) and v >= 0)
+        ):
+            raise UserInputError(f"robot.{name}={v!r} must be a finite number >= 0.")
+        values.append(float(v))
+    if values[0] > 0 and not cfg.window.coupled:
+        raise UserInputError(
+            f"robot.goal_weight={values[0]} needs whole trajectories in the reward, but "
+            "window.coupled=false evaluates windows on their own; use window.coupled=true "
+            "or robot.goal_weight=0."
+        )
+    return values[0], values[1]
+
+
+def demo_goal_reward(cfg, demos: Tensor, setup: RobotSetup) -> EndEffectorGoalReward | None:
+    """The goal term of the joint-space reward: the end effector within ``robot.goal_threshold``
+    std of where the demos are at ``robot.goal_steps`` (module docstring).
+
+    The goal region at step t is the demos' own spread there: their mean and covariance
+    over the K demos (unbiased; none for K = 1), plus ``robot.goal_min_std``^2 I. Not the
+    regularised demo distribution d_x: its smoothing prior carries the boxes' 0.2 m spread
+    into the grasp (std 4.3 cm in x at step 0, where the demos lie within 1 cm).
+
+    Args:
+        cfg: the experiment `Config` (read: robot.goal_*, window.coupled).
+        demos: (K, T, dim) demonstrated end-effector positions [world units], world frame.
+        setup: the robot.
+
+    Returns:
+        `EndEffectorGoalReward` on joint angles [rad], or None when ``robot.goal_weight`` = 0.
+    """
+    weight, threshold = _goal_settings(cfg)
+    if weight == 0:
+        return None
+    K, T, dim = demos.shape  # noqa: N806
+    rc = cfg.robot
+    floor = rc.goal_min_std
+    if (
+        isinstance(floor, bool)
+        or not isinstance(floor, (int, float))
+        or not (math.isfinite(floor) and floor > 0)
+    ):
+        raise UserInputError(
+            f"robot.goal_min_std={floor!r} must be a number > 0 [world units] (the smallest "
+            "std of the goal regions)."
+        )
+    steps = rc.goal_steps
+    if not isinstance(steps, (list, tuple)) or not steps:
+        raise UserInputError(
+            f"robot.goal_steps={steps!r} must be a non-empty list of time steps, e.g. [0, -1]."
+        )
+    for t in steps:
+        if isinstance(t, bool) or not isinstance(t, int) or not -T <= t < T:
+            raise UserInputError(
+                f"robot.goal_steps={list(steps)}: {t!r} is not a time step of the T = {T} "
+                f"demo points; use integers in [-{T}, {T - 1}] (-1 = the last)."
+            )
+    idx = [t % T for t in steps]
+    x = demos[:, idx].transpose(0, 1)  # (G, K, dim)
+    mean = x.mean(1)
+    eye = torch.eye(dim, dtype=demos.dtype, device=demos.device)
+    cov = float(floor) ** 2 * eye.expand(len(idx), dim, dim)
+    if K > 1:
+        e = x - mean[:, None]
+        cov = cov + e.transpose(1, 2) @ e / (K - 1)
+    return EndEffectorGoalReward(
+        lambda q: end_effector_world(setup, q),
+        idx,
+        mean,
+        cov,
+        T,
+        threshold=threshold,
+        weight=weight,
+    )
 
 
 def world_jacobian(setup: RobotSetup, q: Tensor) -> Tensor:
@@ -465,6 +585,73 @@ def condition_on_end_effector(
     return ProMP(promp.basis, w, 0.5 * (S_new + S_new.T), promp.sigma_y, promp.n_dofs)
 
 
+def refine_conditioned(cfg, jt: JointTask, conditioned, goal: Tensor, generator=None):
+    """Re-optimise a conditioned joint-space ProMP against the whole-arm reward (module
+    docstring).
+
+    The conditioned ProMP's trajectory distribution p_g (T steps, normalised joints) is both
+    the start and the d of a short run of the optimiser (``robot.refine_iterations``
+    iterations, otherwise ``optimizer.*``, ``window.*``, ``merge.*``), whose reward is the
+    whole-arm obstacle and joint-limit reward plus a goal term at the last step: the end
+    effector within ``robot.goal_threshold`` x ``promp.observation_std`` of `goal`, weight
+    ``robot.goal_weight``. The KL to p_g keeps the result near the conditioned motion; p_g
+    has no variance left in the directions that move the hand at the end, but keeps it in
+    the arm's null space (the elbow), which is where it can get around an obstacle.
+
+    Args:
+        cfg: the experiment `Config`.
+        jt: the `JointTask`.
+        conditioned: the conditioned `ProMP` [rad].
+        goal: (dim,) the goal it was conditioned on [world units], world frame.
+        generator: randomness of the rollouts; default seeded with ``seed``.
+
+    Returns:
+        (refined `ProMP` [rad] with the stage's basis settings, `OptimizationResult`).
+    """
+    import dataclasses
+
+    from torch_demoopt.optim.optimize import optimize
+    from torch_demoopt.promp.pipeline import promp_from_distribution, trajectory_gaussian
+
+    cfg = _as_config(cfg)
+    n = cfg.robot.refine_iterations
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise UserInputError(f"robot.refine_iterations={n!r} must be an integer >= 1 here.")
+    weight, threshold = _goal_settings(cfg)
+    prob = jt.joint
+    T = prob.demo_dist.T  # noqa: N806
+    p_u = prob.normalization.gaussian_to_normalized(trajectory_gaussian(conditioned, T))
+    g = torch.as_tensor(goal, dtype=p_u.mean.dtype, device=p_u.mean.device)
+    std = float(cfg.promp.observation_std)
+    eye = torch.eye(g.shape[0], dtype=g.dtype, device=g.device)
+    term = EndEffectorGoalReward(
+        lambda q: end_effector_world(jt.setup, q),
+        [T - 1],
+        g[None],
+        (std**2 * eye)[None],
+        T,
+        threshold=threshold,
+        weight=weight,
+    )
+
+    def reward(u: Tensor) -> Tensor:
+        return prob.reward_fn(u) + term(prob.to_joint(u))
+
+    if generator is None:
+        generator = torch.Generator(device=p_u.mean.device).manual_seed(cfg.seed)
+    result = optimize(
+        p_u,
+        reward,
+        dataclasses.replace(cfg.optimizer, iterations=n),
+        cfg.window,
+        cfg.merge,
+        generator=generator,
+        init=p_u,
+        project=prob.project,
+    )
+    return promp_from_distribution(prob.joint_distribution(result.final), cfg.promp), result
+
+
 def goal_configurations(setup: RobotSetup, goals: Tensor, q_start: Tensor) -> tuple[Tensor, Tensor]:
     """IK of task-space goals, each started from a given configuration.
 
@@ -513,7 +700,10 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
 
     ProMPs of the optimised and of the demos' joint-space distributions, each conditioned
     on its end effector reaching the goals ``promp.condition_on`` (`condition_on_end_effector`,
-    observation std ``promp.observation_std`` in world units, at ``promp.phase``).
+    observation std ``promp.observation_std`` in world units, at ``promp.phase``). With
+    ``robot.refine_iterations`` > 0 (and the goal at the end point, ``promp.phase`` = 1)
+    each conditioned optimised ProMP is then re-optimised (`refine_conditioned`); its time
+    counts into ``condition_seconds``.
 
     Args:
         cfg: the experiment `Config` (read: promp.*).
@@ -543,12 +733,22 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     demos = promp_from_distribution(prob.demo_dist_joint, pc)
     conditioned, demos_conditioned, chosen, cond = {}, {}, {}, {}
     elapsed = 0.0
+    n_refine = cfg.robot.refine_iterations
+    if isinstance(n_refine, bool) or not isinstance(n_refine, int) or n_refine < 0:
+        raise UserInputError(
+            f"robot.refine_iterations={n_refine!r} must be an integer >= 0 (0: off)."
+        )
+    # the goal term of the refinement sits at the last step; a goal observed mid-motion
+    # (promp.phase < 1) is left to the conditioning alone
+    refine = n_refine > 0 and float(pc.phase) == 1.0
     for i in check_goal_ids(pc.condition_on, jt.goals.shape[0]):
         key, goal = goal_key(i), jt.goals[i - 1]
         start = time.perf_counter()
         conditioned[key] = condition_on_end_effector(
             optimised, jt.setup, goal, pc.observation_std, pc.phase
         )
+        if refine:
+            conditioned[key], _ = refine_conditioned(cfg, jt, conditioned[key], goal)
         elapsed += time.perf_counter() - start
         demos_conditioned[key] = condition_on_end_effector(
             demos, jt.setup, goal, pc.observation_std, pc.phase
