@@ -12,7 +12,17 @@ defaults:
 name: planar_2link
 l1: 100.0              # [mm]
 l2: 100.0              # [mm]
-elbow: down            # IK branch: down (q2 >= 0) | up (q2 <= 0)
+# IK branch: up (q2 <= 0) | down (q2 >= 0). The seed does not say which branch its arm
+# used. With the standard base (lower right of the letters) "down" puts the elbow to the
+# right, so link 2 reaches across the letter from the right and lies over an obstacle
+# inside a letter for many steps: on JShape at 25% of the demo points (steps 13-38) the
+# IK'd arm collides, against 12.5% (steps 9-18) with "up", and the joint-space run could
+# not get the links off the obstacle (whole-arm collision-free 0.02). Measured on the 10
+# standard letter scenes (benchmarks/joint_space.py, global consensus, seed 0), whole-arm
+# collision-free >= 0.99: down 6/10 (JShape 0.020), up 8/10 (JShape 1.000; seeds 1, 2:
+# 6/10 and 7/10, JShape 0.997 / 0.981). The remaining misses (0.97-0.99) come from the
+# consensus dynamics, not the branch (helper report, issue 4).
+elbow: up
 base: null             # null: [70, -85] [mm]; or [x, y] [mm]
 base_rpy: null         # null: [1.5708] (+90 deg); or [yaw] [rad]
 q0: null

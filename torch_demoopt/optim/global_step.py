@@ -24,8 +24,14 @@ The step, for one iteration's samples x (N, T, D) and per-step rewards r (N, T):
 
 1. **Per-window duals**, as in `reps.reps_step`: eta_w minimises the dual (3.17) of
    f = R_w + B log(d_w / q_w), and a_w = B / (B + eta_w).
-2. **Trust region towards d.** In a window that sees a penalised step a_w is capped at
-   ``amax``; reward-free windows keep their a_w (with eta = 0 they jump to the demo chain).
+2. **Trust region towards d.** In a window that sees a penalised step, or a step next to
+   one, a_w is capped at ``amax``; the other windows keep their a_w (with eta = 0 they jump
+   to the demo chain). The one-step margin: whether the step next to an obstacle
+   encounter sees a penalty varies from batch to batch, and without the margin the window
+   that ends there jumped towards d in every batch where it did not, put 2-5 % of the
+   mass back into the obstacle and kept the collision-free rate oscillating below 0.99
+   (2-link letters in joint space, seed 0: 8 of 10 shapes at 0.99 without, 10 with; a
+   three-step margin 8, and capping every window starves the exploration).
 3. **One global g in information form.** With the Gauss-Markov chain terms of
    `merge.chain_merge`, Lambda_w = Sigma_w^-1 - pad(Sigma_w,seen^-1) and h_w = Lambda_w mu_w
    (the quadratic form of window w's conditional of its new steps given the steps earlier
@@ -82,7 +88,7 @@ from torch_demoopt.optim.reps import (
     DemoTarget,
     StepInfo,
     _kl_guard,
-    _quadratic,
+    _log_ratio,
     rb_update,
     solve_dual,
 )
@@ -246,15 +252,17 @@ class GlobalConsensus:
         # 1. per-window duals of eq. 3.17, as in reps.reps_step
         chol_q = cholesky(q_w.covariance, "policy covariance")
         prec_q = symmetrize(torch.cholesky_inverse(chol_q))
-        log_ratio = _quadratic(xw, self.target.mean, self.target.prec) - _quadratic(
-            xw, q_w.flat_mean, prec_q
-        )
+        diff = xw - q_w.flat_mean[:, None, :]  # (W, N, m) centred once (reps.reps_step)
+        log_ratio = _log_ratio(diff, self.target.mean - q_w.flat_mean, self.target.prec, prec_q)
         eta = solve_dual(reward + B * log_ratio, B, epsilon, eta_init)
         tau = (B + eta).clamp_min(torch.finfo(x.dtype).tiny ** 0.5)
         a = B / tau
 
-        # 2. trust region towards d where a window sees a penalty
-        a = torch.where(active_t[steps].any(-1), a.clamp_max(self.amax), a)
+        # 2. trust region towards d where a window sees a penalty, or is one step from one
+        capped_t = active_t.clone()
+        capped_t[:-1] |= active_t[1:]
+        capped_t[1:] |= active_t[:-1]
+        a = torch.where(capped_t[steps].any(-1), a.clamp_max(self.amax), a)
 
         # 3. g in information form; kept windows enter with their initial terms
         policy = chain_terms(q_w.flat_mean, q_w.covariance, windows, prec_q)
@@ -272,15 +280,16 @@ class GlobalConsensus:
 
         # 4. p = g(x_rest | x_A) p(x_A), one obstacle encounter at a time
         g_w = g.windows(starts, size)
-        logw = (  # log of eq. 3.23 on each window's active marginal, as in rb_update
-            reward / tau[:, None]
-            + _quadratic(xw, g_w.flat_mean, masked_inverse(g_w.covariance, active))
-            - _quadratic(xw, q_w.flat_mean, masked_inverse(q_w.covariance, active))
+        logw = reward / tau[:, None] + _log_ratio(  # eq. 3.23 on the active marginals
+            diff,
+            g_w.flat_mean - q_w.flat_mean,
+            masked_inverse(g_w.covariance, active),
+            masked_inverse(q_w.covariance, active),
         )
         weights = couple(torch.softmax(logw, -1))  # (W, N), pooled per encounter
         p_mean, p_cov = g.flat_mean[None], g.covariance[None]  # (1, M), (1, M, M)
         x_flat = x.reshape(1, n, horizon * dof)
-        no_reward = x.new_zeros(1, n)
+        x_centred = x_flat - q_global.flat_mean  # (1, N, M), shared by the encounters
         for t0, t1 in encounters(fit_t, size):
             overlap = ((steps >= t0) & (steps < t1)).any(-1)  # (W,)
             # the coupling gave every window overlapping the encounter the same weights
@@ -290,14 +299,15 @@ class GlobalConsensus:
             coords = in_encounter.repeat_interleave(dof)[None]  # (1, M)
             p_mean, p_cov, _ = rb_update(
                 x_flat,
-                no_reward,
+                None,
                 coords,
                 q_global.flat_mean[None],
                 q_global.covariance[None],
                 p_mean,
                 p_cov,
-                tau.new_ones(1),
-                lambda _w, pooled=pooled: pooled,  # the fit uses the encounter's weights
+                None,
+                diff=x_centred,
+                weights=pooled,  # the fit uses the encounter's weights
             )
         p_mean, p_cov = p_mean[0], p_cov[0]
 

@@ -186,35 +186,25 @@ class DemoTarget:
         return cls(mean, chol, prec, (prec @ mean[..., None])[..., 0])
 
 
-def _quadratic(x: Tensor, mean: Tensor, prec: Tensor) -> Tensor:
-    """(W, N, m) points, (W, m) mean, (W, m, m) precision -> (W, N) -1/2 (x-mu)^T P (x-mu).
-
-    The log-density up to a per-window constant. The optimiser only needs log-densities
-    inside the dual (3.17) and the weights (3.23), both invariant to adding a constant per
-    window to every sample's f, so the normalisers are never computed. One batched matrix
-    product with a precision is about 2x cheaper here than triangular solves with a
-    Cholesky factor (benchmarks/run.py), and a masked precision (zero off the active block)
-    gives the marginal of the active coordinates by the same product.
-    """
-    diff = x - mean[:, None, :]
-    return -0.5 * ((diff @ prec) * diff).sum(-1)
-
-
 def _log_ratio(diff: Tensor, delta: Tensor, prec_num: Tensor, prec_den: Tensor) -> Tensor:
     """log N(x; mu + delta, P_num^-1) - log N(x; mu, P_den^-1) up to a per-window constant.
 
     Args:
         diff: (W, N, m) samples minus mu (the policy's mean: the samples are centred on it);
         delta: (W, m) offset of the numerator's mean from mu;
-        prec_num, prec_den: (W, m, m) precisions (masked ones give active marginals).
+        prec_num, prec_den: (W, m, m) precisions; a masked precision (zero off the active
+            block, `masked_inverse`) gives the ratio of the active marginals.
     Returns:
         (W, N) -1/2 diff^T (P_num - P_den) diff + diff^T P_num delta.
 
-    The two quadratic forms of `_quadratic` expanded around the samples' own centre: one
-    batched product with the precision difference instead of two, and the centred samples
-    are computed once per REPS step for every ratio and the moments (benchmarks/run.py:
-    the quadratic forms were 29 % of a letter run). Centring on the policy mean keeps the
-    cancellation small: the samples lie a few standard deviations from it.
+    The optimiser needs log-densities only inside the dual (3.17) and the weights (3.23),
+    both invariant to adding a constant per window to every sample's f, so normalisers are
+    never computed. Both quadratic forms are expanded around the samples' own centre: one
+    fused batched product with the precision difference instead of two products, and the
+    centred samples are computed once per REPS step for every ratio and the moments (on
+    the letter benchmark the quadratic forms were 29 % of a run before). Centring on the
+    policy mean keeps the cancellation small: the samples lie a few standard deviations
+    from it.
     """
     lin = (prec_num @ delta[..., None]).mT  # (W, 1, m)
     # (diff (P_num - P_den) - 2 lin) . diff = quad - 2 lin . diff, in one fused product
@@ -310,6 +300,7 @@ def rb_update(
     tau: Tensor,
     couple: Callable[[Tensor], Tensor] | None = None,
     diff: Tensor | None = None,
+    weights: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """The Rao-Blackwellised fit: p = g_a(x_F | x_A) p(x_A), p(x_A) from weighted samples.
 
@@ -318,19 +309,25 @@ def rb_update(
         q_mean, q_cov: q per window; g_mean, g_cov: g_a per window; tau: (W,) B + eta;
         couple: optional hook on the normalised weights (see `reps_step`).
         diff: (W, N, m) x - q_mean when the caller has it already.
+        weights: (W, N) the weights of the fit when the caller has them already (e.g.
+            pooled over an obstacle encounter); then `reward`, `tau` and `couple` are
+            not used.
     Returns:
         new mean (W, m), new covariance (W, m, m), effective sample size (W,).
     """
     if diff is None:
         diff = x - q_mean[:, None, :]
     prec_g_a = masked_inverse(g_cov, active)  # (W, m, m), zero off the active block
-    # log g_a(x_A) - log q(x_A) up to a per-window constant (cancels in the softmax)
-    logw = reward / tau[:, None] + _log_ratio(
-        diff, g_mean - q_mean, prec_g_a, masked_inverse(q_cov, active)
-    )
-    w = torch.softmax(logw, -1)
-    if couple is not None:
-        w = couple(w)
+    if weights is None:
+        # log g_a(x_A) - log q(x_A) up to a per-window constant (cancels in the softmax)
+        logw = reward / tau[:, None] + _log_ratio(
+            diff, g_mean - q_mean, prec_g_a, masked_inverse(q_cov, active)
+        )
+        w = torch.softmax(logw, -1)
+        if couple is not None:
+            w = couple(w)
+    else:
+        w = weights
     w = w / w.sum(-1, keepdim=True)
     ess = 1.0 / w.square().sum(-1)
     # weighted ML moments (eqs. 3.21-3.22, `weighted_moments`) from the centred samples:

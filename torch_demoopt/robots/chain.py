@@ -314,31 +314,43 @@ class ChainFK:
                 are cast to its dtype and device.
 
         Returns:
-            R (L, 3, 3, B) and t (L, 3, B): ``T_base_link = [R | t]``, links root first.
+            R (L, 3, 3, B) and t (L, 3, B): ``T_base_link = [R | t]``, links root first;
+            views of one (L, 4, 3, B) tensor ``[R^T; t^T]`` per link and configuration
+            (`frames_transposed`).
+        """
+        buf = self.frames_transposed(q)
+        return buf[:, :3].transpose(1, 2), buf[:, 3]
+
+    def frames_transposed(self, q: torch.Tensor) -> torch.Tensor:
+        """(B, D) joint values -> (L, 4, 3, B): rows 0-2 hold R^T, row 3 holds t^T.
 
         The batch is the last, contiguous axis, so a 3x3 product is 27 multiply-adds of
         whole (B,) rows: much cheaper than B tiny matrix products (batched GEMM of 3x3
-        matrices runs at a small fraction of the machine's speed), and no per-link copy
-        into a padded (B, L, 4, 4) tensor (measured for the iiwa at B = 3000: 4.0 ms the
-        batch-first kernel, see benchmarks/joint_space.py for this one).
+        matrices runs at a small fraction of the machine's speed), and every link is
+        written once into the output, without a padded (B, L, 4, 4) copy per link
+        (measured for the iiwa at B = 3000: 4.0 ms the batch-first kernel, 2.2 ms this
+        one). The transposed layout is the one `RobotSpheres.centers` multiplies with.
         """
         c = self._constants(q)
         B = q.shape[0]
         qt = q.transpose(0, 1)  # (D, B)
         s, co = torch.sin(qt)[:, None, None], (1.0 - torch.cos(qt))[:, None, None]
         # Revolute local rotations pre-multiplied by the origin rotation, all dofs at once.
-        A = (
-            c["rot_m"][..., None] + s * c["rot_k"][..., None] + co * c["rot_k2"][..., None]
+        A = torch.addcmul(
+            torch.addcmul(c["rot_m"][..., None], s, c["rot_k"][..., None]),
+            co,
+            c["rot_k2"][..., None],
         )  # (D, 3, 3, B)
-        eye = torch.eye(3, dtype=q.dtype, device=q.device)[..., None].expand(3, 3, B)
-        rotations = [eye]
-        origins = [q.new_zeros(3, B)]
+        out = q.new_empty(len(self.joints) + 1, 4, 3, B)
+        out[0, :3] = torch.eye(3, dtype=q.dtype, device=q.device)[..., None]
+        out[0, 3] = 0.0
         R = None  # None stands for the identity rotation of the root
-        p = origins[0]
+        p = None  # None stands for the root's origin
         for k, joint in enumerate(self.joints):
             d = self._dof_of_step[k]
             trans = c["trans"][k]
-            p = p + (trans[:, None] if R is None else (R * trans[None, :, None]).sum(1))
+            step = trans[:, None] if R is None else (R * trans[None, :, None]).sum(1)
+            p = step.expand(3, B) if p is None else p + step
             if joint.kind == "prismatic":  # translate along the axis given in the joint frame
                 a = c["axis_parent"][d]
                 step = a[:, None] if R is None else (R * a[None, :, None]).sum(1)
@@ -352,9 +364,12 @@ class ChainFK:
                     if R is None
                     else (R[:, :, None] * rot[None, :, :, None]).sum(1)
                 )
-            rotations.append(eye if R is None else R)
-            origins.append(p)
-        return torch.stack(rotations), torch.stack(origins)
+            if R is None:
+                out[k + 1, :3] = out[0, :3]
+            else:
+                out[k + 1, :3] = R.transpose(0, 1)
+            out[k + 1, 3] = p
+        return out
 
     def __call__(self, q: torch.Tensor) -> torch.Tensor:
         """Poses of all links.
@@ -549,7 +564,7 @@ class KinematicChain:
             (..., 3) position [m] in the root frame.
         """
         flat, batch = self._flatten(q)
-        return self.kernel(flat)[:, -1, :3, 3].reshape(*batch, 3)
+        return self.kernel.frames(flat)[1][-1].T.reshape(*batch, 3)
 
     def jacobian(self, q) -> torch.Tensor:
         """Geometric Jacobian of the end effector in the root frame.

@@ -465,7 +465,7 @@ def build_joint_space_problem(
     )
     obstacle = RobotObstacleReward(
         spheres,
-        frame.sdf_in_base(sdf),
+        frame.sdf_in_base(_lookup_grid(sdf)),
         safety_radius,
         weight,
         self_collision_weight=self_collision_weight,
@@ -489,6 +489,22 @@ def build_joint_space_problem(
         limit_reward=limit,
         sdf=sdf,
     )
+
+
+def _lookup_grid(sdf: SDF) -> SDF:
+    """The field the whole-arm reward interpolates: a float32 copy of a float64 grid.
+
+    The reward looks up every sphere of every configuration (60000 points per iteration
+    for the iiwa), and a float64 128^3 grid (16 MB) does not stay in the cache: trilinear
+    lookups took 4 ms per iteration against 2 ms from the float32 copy (benchmarks/
+    joint_space.py). float32 resolves distances to ~1e-7 of the grid's extent, far below
+    its cells; the metrics (`robot_collision_free`) still read the grid as given.
+    """
+    from torch_demoopt.scene.grid_sdf import GridSDF
+
+    if isinstance(sdf, GridSDF) and sdf.dtype == torch.float64:
+        return sdf.to(torch.float32)
+    return sdf
 
 
 def _with_variance_floor(

@@ -442,16 +442,13 @@ class RobotSpheres:
             y = origins[:, links, 1] + s * ox + c * oy
             out = torch.stack([x, y], dim=-1)  # (B, P, 2)
         else:
-            R, t = self.robot.kernel.frames(flat)  # (L, 3, 3, B), (L, 3, B) [R | t]_base_link
-            L, B = R.shape[0], flat.shape[0]
-            # c_p = [R | t]_{link_p} (offset_p, 1) for all spheres as one GEMM against the
+            cols = self.robot.kernel.frames_transposed(flat)  # (L, 4, 3, B) [R | t]^T
+            L, B = cols.shape[0], flat.shape[0]
+            # c_p = [R | t]_{link_p} (offset_p, 1) for all spheres as one GEMM with the
             # (L*4, P) matrix holding (offset_p, 1) in link_p's rows; much faster than a
             # gather followed by P batched 3x3 products
-            rows = flat.new_empty(3, B, L, 4)  # [i, b, l, j] = [R | t]_{l}[i, j] of config b
-            rows[..., :3] = R.permute(1, 3, 0, 2)
-            rows[..., 3] = t.permute(1, 2, 0)
-            out = (rows.reshape(3 * B, L * 4) @ self._placement(flat, L)).reshape(3, B, -1)
-            out = out.permute(1, 2, 0)  # (B, P, 3)
+            out = self._placement(flat, L).T @ cols.reshape(L * 4, 3 * B)  # (P, 3*B)
+            out = out.reshape(-1, 3, B).permute(2, 0, 1)  # (B, P, 3)
         return out.reshape(*batch, len(self), self.dim)
 
     def reach_bounds(self, margin: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:

@@ -179,13 +179,15 @@ class GridSDF:
             )
         batch = points.shape[:-1]
         p = points.reshape(-1, self.dim).to(dtype=self.dtype, device=self.device)  # (P, dim)
-        inside = torch.maximum(torch.minimum(p, self.upper), self.lower)  # (P, dim)
-        beyond = torch.linalg.vector_norm(p - inside, dim=-1)  # (P,), 0 inside the box
-        u = (inside - self.lower) / (self.upper - self.lower) * 2 - 1  # (P, dim) in [-1, 1]
+        inside = torch.clamp(p, self.lower, self.upper)  # (P, dim)
+        # (P,) distance to the box, 0 inside it (points rarely leave it: skip the norm then)
+        beyond = None if torch.equal(p, inside) else torch.linalg.vector_norm(p - inside, dim=-1)
+        scale = 2.0 / (self.upper - self.lower)  # (dim,): the box onto [-1, 1]
+        u = torch.addcmul(-1.0 - self.lower * scale, inside, scale)  # (P, dim) in [-1, 1]
         inp = self.values[None, None]  # (1, 1, [Z,] Y, X)
         grid = u.reshape((1,) * self.dim + u.shape)  # (1, [1,] 1, P, dim), last axis (x, y[, z])
         d = F.grid_sample(inp, grid, mode="bilinear", padding_mode="border", align_corners=True)
-        d = d.reshape(-1) + beyond  # (P,)
+        d = d.reshape(-1) if beyond is None else d.reshape(-1) + beyond  # (P,)
         return d.reshape(batch).to(dtype=points.dtype, device=points.device)
 
     def gradient(self, points: torch.Tensor) -> torch.Tensor:

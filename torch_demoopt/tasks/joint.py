@@ -27,8 +27,13 @@ null); the seed does not say where its robots stood:
   deg limits. Whole-arm collision forbids every tip position "behind" an obstacle as seen
   from the arm; of the placements tried on heee (8 directions around the letter x 2
   distances x 2 elbows) this one loses the least of the letter to that shadow
-  (benchmarks/joint_space.md).
-- pick_place (3-D arm, m): base at (0, -0.3, 0.12) m, turned +90 deg about z, i.e. on the
+  (benchmarks/joint_space.md). The IK branch is conf/robot/planar_2link.yaml's
+  ``elbow: up`` (elbow to the left of the letters): with ``down`` link 2 reaches across
+  the letter from the right and lies over an obstacle inside it twice as often (JShape:
+  25 % of the demo points against 12.5 %).
+- pick_place (3-D arm, m): the iiwa's own config sets (0, -0.2, 0.3) m (the reasons are
+  in conf/robot/kuka_iiwa14.yaml and "Goals in joint space" below); the task's standard
+  placement, used for a user's URDF, is (0, -0.3, 0.12) m, turned +90 deg about z, i.e. on the
   demonstrator's side of the table, 0.15 m in front of its front edge (y = -0.15) on a
   pedestal 0.12 m above the table top, facing the boxes (+y). The height keeps the base
   spheres clear of the table edge; from there the ball (0.3 m away) and the boxes
