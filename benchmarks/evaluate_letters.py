@@ -299,7 +299,9 @@ def run_shapes(shapes=SHAPES) -> list[dict]:
         )
         row = {
             "shape": shape,
-            "obstacle": f"circle r={OBSTACLE_RADIUS:g} @ ({sc['center'][0]:.1f}, {sc['center'][1]:.1f})",
+            "obstacle": (
+                f"circle r={OBSTACLE_RADIUS:g} @ ({sc['center'][0]:.1f}, {sc['center'][1]:.1f})"
+            ),
             **m,
             "seconds": res.seconds,
             "wall_seconds": wall,

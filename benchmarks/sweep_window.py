@@ -119,8 +119,9 @@ def main() -> None:
                 "Standard letter scene, B = 1, default config otherwise. 'far (>2S)' is the "
                 "metrics.json definition (relative to each run's window; None when no step is far "
                 "enough); the reference column uses the same "
-                f"{int(ref_far.sum())} steps for every size (more than {2 * REFERENCE_S} steps from "
-                f"the {int(near.sum())} steps where the demo mean is within the safety radius).",
+                f"{int(ref_far.sum())} steps for every size (more than {2 * REFERENCE_S} steps "
+                f"from the {int(near.sum())} steps where the demo mean is within the safety "
+                "radius).",
                 "",
                 markdown_table(rows, cols),
                 "",

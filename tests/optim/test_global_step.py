@@ -14,6 +14,7 @@ from torch_demoopt.errors import UserInputError
 from torch_demoopt.optim.coupling import shared_weights
 from torch_demoopt.optim.global_step import (
     GlobalConsensus,
+    capped_steps,
     chain_terms,
     from_information,
     interpolate_chain,
@@ -75,6 +76,17 @@ def test_chain_terms_of_any_windows_sum_to_the_chain_merge():
     expected, _ = chain_merge(mean, cov, windows, 2)
     assert_close(merged.flat_mean, expected.flat_mean, rtol=1e-8, atol=1e-9)
     assert_close(merged.covariance, expected.covariance, rtol=1e-8, atol=1e-10)
+
+
+def test_capped_steps_are_the_penalised_steps_and_their_neighbours():
+    active = torch.zeros(12, dtype=torch.bool)
+    active[[0, 5, 6, 11]] = True
+    expected = torch.zeros(12, dtype=torch.bool)
+    expected[[0, 1, 4, 5, 6, 7, 10, 11]] = True
+    before = active.clone()
+    assert torch.equal(capped_steps(active), expected)
+    assert torch.equal(active, before)  # the input is not modified
+    assert not capped_steps(torch.zeros(5, dtype=torch.bool)).any()
 
 
 def test_mixed_exponents_of_inconsistent_windows_stay_positive_definite():

@@ -106,6 +106,15 @@ class ChainTerms:
     h: Tensor
 
 
+def capped_steps(active_t: Tensor) -> Tensor:
+    """(T,) bool penalised steps -> (T,) bool steps whose windows are capped at ``amax``:
+    the penalised steps and their neighbours (module docstring, step 2)."""
+    capped = active_t.clone()
+    capped[:-1] |= active_t[1:]
+    capped[1:] |= active_t[:-1]
+    return capped
+
+
 def chain_terms(
     mean: Tensor, cov: Tensor, windows: Windows, prec: Tensor | None = None
 ) -> ChainTerms:
@@ -259,10 +268,7 @@ class GlobalConsensus:
         a = B / tau
 
         # 2. trust region towards d where a window sees a penalty, or is one step from one
-        capped_t = active_t.clone()
-        capped_t[:-1] |= active_t[1:]
-        capped_t[1:] |= active_t[:-1]
-        a = torch.where(capped_t[steps].any(-1), a.clamp_max(self.amax), a)
+        a = torch.where(capped_steps(active_t)[steps].any(-1), a.clamp_max(self.amax), a)
 
         # 3. g in information form; kept windows enter with their initial terms
         policy = chain_terms(q_w.flat_mean, q_w.covariance, windows, prec_q)
