@@ -109,9 +109,10 @@ def solve_dual(
     increases with s (g'(s) = Var_w(f / tau) > 0). The bracket [lo, hi] starts as
     [log B, log B + 60) (tau = B e^60 flattens any weights): every evaluation moves one of
     its ends to s; a Newton step that leaves it is replaced by bisection, or, while no
-    upper end is known yet, by a step up by a factor 4 in tau. The start is the warm start (the previous iteration's eta) or the
-    large-tau estimate KL ~ Var(f) / (2 tau^2). It stops when |g| <= rtol epsilon or after
-    a Newton step shorter than 1e-4 (its error is then of order 1e-8).
+    upper end is known yet, by a step up by a factor 4 in tau. The start is the warm start
+    (the previous iteration's eta) or the large-tau estimate KL ~ Var(f) / (2 tau^2). It
+    stops when |g| <= rtol epsilon or after a Newton step shorter than 1e-4 (its error is
+    then of order 1e-8).
 
     Args:
         f: (W, N) R_i + B (log d - log q)(x_i).
