@@ -244,13 +244,16 @@ def main() -> None:
         "letters_joint": letters_joint,
         "fk": fk,
         "bases": {k: {"position": p, "rpy": r} for k, (p, r) in DEFAULT_BASES.items()},
+        "kuka_base": list(compose(["task=pick_place", "robot=kuka_iiwa14"]).robot.base),
         "target_seconds": TARGET_SECONDS,
         "machine": machine_info(),
         "source": source_fingerprint(),
     }
     (HERE / "joint_space.json").write_text(json.dumps(res, indent=1) + "\n")
 
-    (px, py, pz), (_, _, yaw) = DEFAULT_BASES["pick_place"]
+    kuka_conf = compose(["task=pick_place", "robot=kuka_iiwa14", "space=joint"])
+    px, py, pz = kuka_conf.robot.base  # conf/robot/kuka_iiwa14.yaml
+    (_, _, yaw) = DEFAULT_BASES["pick_place"][1]
     (lx, ly), (lyaw,) = DEFAULT_BASES["letter"]
     md = [
         "# Joint space: whole-arm collision, joint limits, IK",
@@ -258,8 +261,9 @@ def main() -> None:
         "Written by `benchmarks/joint_space.py` (single-threaded torch, default config, seed 0,"
         " metrics over 1000 samples).",
         "",
-        f"KUKA base (tasks/joint.py): ({px}, {py}, {pz}) m, yaw {yaw:.4f} rad: in front of the"
-        " table on a 0.12 m pedestal, facing the boxes. Planar arm (100 + 100 mm links) base: "
+        f"KUKA base (conf/robot/kuka_iiwa14.yaml): ({px}, {py}, {pz}) m, yaw {yaw:.4f} rad: in"
+        f" front of the table on a {pz} m pedestal, facing the boxes. Planar arm (100 + 100 mm"
+        " links, elbow up) base: "
         f"({lx}, {ly}) mm, yaw {lyaw:.4f} rad.",
         "",
         "## KUKA iiwa 14, pick-and-place, joint space (all 20 spheres)",

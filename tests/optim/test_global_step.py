@@ -16,6 +16,7 @@ from torch_demoopt.optim.global_step import (
     GlobalConsensus,
     capped_steps,
     chain_terms,
+    fit_encounter,
     from_information,
     interpolate_chain,
 )
@@ -27,7 +28,7 @@ from torch_demoopt.optim.optimize import (
     optimize,
     validate,
 )
-from torch_demoopt.optim.reps import DemoTarget, interpolate
+from torch_demoopt.optim.reps import DemoTarget, interpolate, rb_update
 from torch_demoopt.optim.warm_start import warm_start
 from torch_demoopt.optim.windows import Windows
 
@@ -87,6 +88,36 @@ def test_capped_steps_are_the_penalised_steps_and_their_neighbours():
     assert torch.equal(capped_steps(active), expected)
     assert torch.equal(active, before)  # the input is not modified
     assert not capped_steps(torch.zeros(5, dtype=torch.bool)).any()
+
+
+def test_encounter_fit_equals_the_masked_rao_blackwellised_update():
+    g = torch.Generator().manual_seed(3)
+    M, N = 12, 300  # noqa: N806
+    a = torch.randn(M, M, generator=g, dtype=DT)
+    q_cov = a @ a.T / M + 0.5 * torch.eye(M, dtype=DT)
+    b = torch.randn(M, M, generator=g, dtype=DT)
+    g_cov = b @ b.T / M + 0.3 * torch.eye(M, dtype=DT)
+    q_mean, g_mean = torch.randn(M, generator=g, dtype=DT), torch.randn(M, generator=g, dtype=DT)
+    x = q_mean + torch.randn(N, M, generator=g, dtype=DT) @ torch.linalg.cholesky(q_cov).T
+    w = torch.rand(N, generator=g, dtype=DT)
+    active = torch.zeros(M, dtype=torch.bool)
+    active[[3, 4, 5, 9]] = True
+    ref_mean, ref_cov, _ = rb_update(
+        x[None],
+        None,
+        active[None],
+        q_mean[None],
+        q_cov[None],
+        g_mean[None],
+        g_cov[None],
+        None,
+        weights=w[None],
+    )
+    mean, cov = fit_encounter(x - q_mean, torch.nonzero(active)[:, 0], q_mean, g_mean, g_cov, w)
+    assert_close(mean, ref_mean[0], rtol=1e-10, atol=1e-10)
+    assert_close(cov, ref_cov[0], rtol=1e-10, atol=1e-10)
+    # off the active block it is g's conditional: the mean moves only through the gain
+    assert not torch.allclose(mean, g_mean)
 
 
 def test_mixed_exponents_of_inconsistent_windows_stay_positive_definite():

@@ -89,7 +89,6 @@ from torch_demoopt.optim.reps import (
     StepInfo,
     _kl_guard,
     _log_ratio,
-    rb_update,
     solve_dual,
 )
 from torch_demoopt.optim.windows import Windows
@@ -113,6 +112,40 @@ def capped_steps(active_t: Tensor) -> Tensor:
     capped[:-1] |= active_t[1:]
     capped[1:] |= active_t[:-1]
     return capped
+
+
+def fit_encounter(
+    diff: Tensor, coords: Tensor, q_mean: Tensor, g_mean: Tensor, g_cov: Tensor, w: Tensor
+) -> tuple[Tensor, Tensor]:
+    """`reps.rb_update` of one Gaussian on the coordinates of one encounter (step 4).
+
+    p = g(x_rest | x_A) p(x_A) with p(x_A) the weighted fit of the samples on A, shrunk
+    towards g_AA by k / (k + ESS), computed on the k columns of A only: the gain
+    Sigma_g[:, A] Sigma_g,AA^-1 has no other columns, so the update costs M^2 k instead of
+    the M^3 of `rb_update`'s masked (M, M) products (the iiwa: M = 105, k = 7-35).
+
+    Args:
+        diff: (N, M) samples minus q's mean; coords: (k,) long, the coordinates of A;
+        q_mean: (M,) q's mean; g_mean, g_cov: (M,), (M, M) the Gaussian to update;
+        w: (N,) the encounter's weights (any scale).
+    Returns:
+        new mean (M,), new covariance (M, M).
+    """
+    w = w / w.sum()
+    ess = 1.0 / w.square().sum()
+    d_a = diff[:, coords]  # (N, k)
+    shift = w @ d_a  # (k,) weighted mean minus q's mean
+    z = (1.0 - w.square().sum()).clamp_min(torch.finfo(diff.dtype).eps)
+    c_a = symmetrize((d_a * w[:, None]).T @ d_a - torch.outer(shift, shift)) / z
+    g_cols = g_cov[:, coords]  # (M, k)
+    g_aa = g_cols[coords]  # (k, k)
+    gain = torch.cholesky_solve(g_cols.T, cholesky(g_aa, "encounter covariance")).T  # (M, k)
+    new_mean = g_mean + gain @ (q_mean[coords] + shift - g_mean[coords])
+    k = coords.numel()
+    lam = k / (k + ess)
+    c_a = (1.0 - lam) * c_a + lam * g_aa
+    new_cov = symmetrize(g_cov - gain @ g_cols.T + gain @ c_a @ gain.T)
+    return new_mean, new_cov
 
 
 def chain_terms(
@@ -293,29 +326,18 @@ class GlobalConsensus:
             masked_inverse(q_w.covariance, active),
         )
         weights = couple(torch.softmax(logw, -1))  # (W, N), pooled per encounter
-        p_mean, p_cov = g.flat_mean[None], g.covariance[None]  # (1, M), (1, M, M)
-        x_flat = x.reshape(1, n, horizon * dof)
-        x_centred = x_flat - q_global.flat_mean  # (1, N, M), shared by the encounters
+        p_mean, p_cov = g.flat_mean, g.covariance  # (M,), (M, M)
+        x_centred = x.reshape(n, horizon * dof) - q_global.flat_mean  # (N, M), shared
         for t0, t1 in encounters(fit_t, size):
             overlap = ((steps >= t0) & (steps < t1)).any(-1)  # (W,)
             # the coupling gave every window overlapping the encounter the same weights
             pooled = weights[torch.nonzero(overlap)[0, 0]][None]  # (1, N)
             in_encounter = torch.zeros_like(fit_t)
             in_encounter[t0:t1] = fit_t[t0:t1]
-            coords = in_encounter.repeat_interleave(dof)[None]  # (1, M)
-            p_mean, p_cov, _ = rb_update(
-                x_flat,
-                None,
-                coords,
-                q_global.flat_mean[None],
-                q_global.covariance[None],
-                p_mean,
-                p_cov,
-                None,
-                diff=x_centred,
-                weights=pooled,  # the fit uses the encounter's weights
+            coords = torch.nonzero(in_encounter.repeat_interleave(dof))[:, 0]  # (k,)
+            p_mean, p_cov = fit_encounter(
+                x_centred, coords, q_global.flat_mean, p_mean, p_cov, pooled[0]
             )
-        p_mean, p_cov = p_mean[0], p_cov[0]
 
         # 5. KL(p_w || q_w) <= epsilon in every window, one shared fraction
         p_w = TrajectoryGaussian.from_flat(p_mean, p_cov, dof).windows(starts, size)
