@@ -106,13 +106,13 @@ def solve_dual(
     """eta* = argmin_{eta >= 0} of the dual (3.17), batched over windows.
 
     Safeguarded Newton on g(s) = epsilon - KL(w_tau || uniform), s = log tau, which
-    increases with s (g'(s) = Var_w(f / tau) > 0). The bracket [lo, hi] starts as
-    [log B, log B + 60) (tau = B e^60 flattens any weights): every evaluation moves one of
-    its ends to s; a Newton step that leaves it is replaced by bisection, or, while no
-    upper end is known yet, by a step up by a factor 4 in tau. The start is the warm start
-    (the previous iteration's eta) or the large-tau estimate KL ~ Var(f) / (2 tau^2). It
-    stops when |g| <= rtol epsilon or after a Newton step shorter than 1e-4 (its error is
-    then of order 1e-8).
+    increases with s (g'(s) = Var_w(f / tau) > 0), inside the bracket [log B, log tau_hi]:
+    KL(w || uniform) <= log(N max w) <= (max f - min f) / tau, so tau_hi = (max f - min f)
+    / epsilon has g >= 0. Every evaluation moves one end of the bracket to s; a Newton step
+    that leaves it is replaced by bisection. The start is the warm start (the previous
+    iteration's eta) or the large-tau estimate KL ~ Var(f) / (2 tau^2). It stops when
+    |g| <= rtol epsilon or after a Newton step shorter than 1e-4 (its error is then of
+    order 1e-8).
 
     Args:
         f: (W, N) R_i + B (log d - log q)(x_i).
@@ -127,12 +127,13 @@ def solve_dual(
     kl_min, _ = _weights_kl(f, tau_min)
     inactive = kl_min <= epsilon  # bound inactive at eta = 0 -> eta* = 0
     lo = tau_min.log()
-    hi = lo + 60.0  # no upper end known yet: tau e^60 above B, where every KL is ~0
+    hi = torch.maximum(tau_min, -f.amin(-1) / epsilon).log()  # max f = 0 after the shift
+    hi = torch.where(inactive, lo, hi)  # nothing to solve there
     if eta_init is None:
-        spread = f.var(-1, unbiased=False).clamp_min(tiny)
-        s = torch.maximum(tau_min, torch.sqrt(spread / (2 * epsilon))).log()
+        s = torch.sqrt(f.var(-1, unbiased=False) / (2 * epsilon)).clamp_min(tiny).log()
     else:
-        s = (B + eta_init.to(f)).clamp_min(tiny).log().clamp_min(lo)
+        s = (B + eta_init.to(f)).clamp_min(tiny).log()
+    s = torch.minimum(torch.maximum(s, lo), hi)
     tol = rtol * epsilon
     for _ in range(max_iter):
         kl, dkl = _weights_kl(f, s.exp())  # g(s) = eps - kl, g'(s) = dkl
@@ -142,10 +143,8 @@ def solve_dual(
         hi = torch.where(below, hi, s)
         newton = s - g / dkl.clamp_min(tiny)
         inside = (newton > lo) & (newton < hi)  # False for NaN too
-        upward = hi >= lo + 59.0  # still no upper end: step up by 4x in tau instead
-        fallback = torch.where(upward, s + math.log(4.0), 0.5 * (lo + hi))
-        done = (g.abs() <= tol) | inactive | ((hi - lo) < 1e-12)
-        s_new = torch.where(done, s, torch.where(inside, newton, fallback))
+        done = (g.abs() <= tol) | ((hi - lo) < 1e-12)
+        s_new = torch.where(done, s, torch.where(inside, newton, 0.5 * (lo + hi)))
         # a Newton step this short leaves an error of its square (quadratic convergence):
         # take it without evaluating again
         done = done | (inside & ((newton - s).abs() < 1e-4))
