@@ -7,9 +7,7 @@ size: "3/15"
 stride: 1
 coupled: true
 # coupled only: "average" (eq. 3.25 + PD repair), "global" (optim/global_step.py), or
-# "auto": global in joint space, average in task space (config/schema.py check_choices).
-# Pick-and-place uses global in task space too (benchmarks/consensus.md, seed 0): B-D
-# collision-free 1.000 against 0.995-1.000 with average, KL to the demos 47-230 against
-# 2000-3040, jerk ratio 1.5-3.0 against 40-60, every ProMP conditioned on a box >= 0.97.
-consensus: global
+# "auto": global in joint space, average in task space (measured; config/schema.py
+# check_choices says why)
+consensus: auto
 amax: 0.01          # global: cap on a = B/(B+eta) in windows that see a penalty, in (0, 1]

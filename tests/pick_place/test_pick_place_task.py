@@ -165,12 +165,10 @@ def test_consensus_auto_is_global_in_joint_space_and_average_in_task_space():
     from torch_demoopt.config.schema import check_choices
     from torch_demoopt.optim.optimize import validate
 
-    auto = "window.consensus=auto"
     for overrides, expected in (
-        ([auto], "average"),
-        (["robot=kuka_iiwa14", auto], "average"),  # task space + IK
-        (["robot=kuka_iiwa14", "space=joint", auto], "global"),
-        (["task=letter"], "average"),  # the letter's window preset keeps auto
+        ([], "average"),
+        (["robot=kuka_iiwa14"], "average"),  # task space + IK
+        (["robot=kuka_iiwa14", "space=joint"], "global"),
         (["task=letter", "robot=planar_2link", "space=joint"], "global"),
         (["robot=kuka_iiwa14", "space=joint", "window.consensus=average"], "average"),
     ):
@@ -178,8 +176,6 @@ def test_consensus_auto_is_global_in_joint_space_and_average_in_task_space():
         assert cfg.window.consensus in ("auto", "average")
         check_choices(cfg)
         assert cfg.window.consensus == expected, overrides
-    # the pick-and-place window preset chooses global in task space as well
-    assert compose([]).window.consensus == "global"
-    unresolved = compose([auto])
+    unresolved = compose([])
     with pytest.raises(UserInputError, match="auto is resolved"):
         validate(unresolved.optimizer, unresolved.window, unresolved.merge, 15, 3)

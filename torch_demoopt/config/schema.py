@@ -362,12 +362,13 @@ def check_choices(cfg: Config) -> None:
     and their combinations; resolve ``window.consensus=auto`` (in place).
 
     ``auto`` (the configs' default) is ``global`` in joint space and ``average`` in task
-    space, as measured (benchmarks/consensus.md, benchmarks/joint_space.md): in joint space
-    the global step meets the whole-arm bars in every run (KUKA settings B-D, 3 seeds each:
-    collision-free >= 0.993, joint limits 1.000; the 2-link letter arm 0.995) where
-    averaging meets them in 4 of 15, with 3-20x lower KL to the demos; in task space it
-    misses collision-free 0.99 on 5 of the 10 letters and lets a ProMP conditioned on
-    pick-and-place box 5 in setting C collide (0.93).
+    space, as measured (benchmarks/consensus.md, benchmarks/joint_space.md). In joint space
+    the global step meets the whole-arm bars in every run (KUKA settings B-D, 5 seeds each;
+    the 2-link arm on 10 of the 10 letters at seed 0) where averaging meets them in 4 of
+    15, with 3-20x lower KL to the demos. In task space it still misses two bars that
+    averaging meets: collision-free 0.99 on heee (0.978; seeds 0-3: 0.978-0.991), and
+    the ProMP conditioned on box 5 of setting C from the depth-camera scene (0.936 < 0.95;
+    pick-and-place B-D are otherwise collision-free 1.000 with it).
 
     Raises:
         UserInputError: an unknown value (the message lists the choices), or space=joint

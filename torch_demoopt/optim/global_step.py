@@ -65,11 +65,17 @@ does in the averaging; active steps that no re-optimised window covers are not r
 eta. Kept windows that share no step with a re-optimised one are restored bit-exactly by
 the loop after the last iteration, for either consensus.
 
-Measured (benchmarks/consensus.md, seed 0, amax = 0.01): on pick-and-place B-D and a
-sphere over setting A's table collision-free 0.994-1.000, KL to the demos 51-275 instead
-of 2000-3040, jerk ratio 1.5-5.6 instead of 40-60, far-window KL 0-7 instead of 18-39; on
-the 10 standard letters KL 86-601 instead of 2070-3890, but collision-free below 0.99 on
-5 of them (min 0.962, heee), which is why it is an option and not the default.
+Measured (benchmarks/consensus.md, seed 0, amax = 0.01). On pick-and-place B-D and a
+sphere over setting A's table:
+- collision-free 1.000;
+- KL to the demos 47-230 instead of 2000-3040;
+- jerk ratio 1.5-3.0 instead of 40-60;
+- far-window KL 0-4 instead of 18-39.
+
+On the 10 standard letters, KL 92-491 instead of 2070-3890, but collision-free below 0.99
+on heee (0.978), and the pick-and-place ProMP conditioned on box 5 of setting C from the
+depth-camera scene collides in 6.4 % of its samples. So the configs use it in joint space
+only (`config.schema.check_choices`).
 """
 
 from __future__ import annotations

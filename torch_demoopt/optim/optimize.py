@@ -14,7 +14,8 @@ Two ways to run the windows (``WindowConfig.coupled``):
   eq. 3.25, repaired to the nearest positive definite matrix; ``"global"`` instead takes
   one update of the global Gaussian in information form from the windows' duals, capped
   towards d by ``amax`` near obstacles (`optim.global_step`: it keeps the demos'
-  correlations, but misses collision-free 0.99 on some letters, so it is an option).
+  correlations; the configs use it in joint space, `config.schema.check_choices` says why
+  not in task space).
   Every iteration therefore optimises the very distribution it samples from, and
   the windows cannot drift apart. Measured on LASA heee (window 11, obstacle on the demo
   mean): re-assembling with the Gauss-Markov ``chain`` instead amplifies the remaining
