@@ -102,16 +102,16 @@ def test_encounter_fit_equals_the_masked_rao_blackwellised_update():
     w = torch.rand(N, generator=g, dtype=DT)
     active = torch.zeros(M, dtype=torch.bool)
     active[[3, 4, 5, 9]] = True
-    ref_mean, ref_cov, _ = rb_update(
+    ref_mean, ref_cov, _ = rb_update(  # the coupling hook hands the fit these weights
         x[None],
-        None,
+        x.new_zeros(1, N),
         active[None],
         q_mean[None],
         q_cov[None],
         g_mean[None],
         g_cov[None],
-        None,
-        weights=w[None],
+        x.new_ones(1),
+        lambda _w: w[None],
     )
     mean, cov = fit_encounter(x - q_mean, torch.nonzero(active)[:, 0], q_mean, g_mean, g_cov, w)
     assert_close(mean, ref_mean[0], rtol=1e-10, atol=1e-10)

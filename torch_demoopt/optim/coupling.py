@@ -94,7 +94,10 @@ def shared_weights(
             seg = x[:, t0:t1].reshape(x.shape[0], -1)  # (N, L*D)
             mean = pool @ seg
             probes[g, t0:t1] = mean.reshape(t1 - t0, -1)
-            overlaps.append(overlap), pooled.append(pool), segs.append(seg), means.append(mean)
+            overlaps.append(overlap)
+            pooled.append(pool)
+            segs.append(seg)
+            means.append(mean)
         # one reward call for every encounter's pooled mean (a call per encounter cost
         # more than the rollouts' own call for the 7-DoF arm's forward kinematics)
         probe_reward = reward_fn(probes)  # (G, T)

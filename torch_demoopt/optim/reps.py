@@ -300,7 +300,6 @@ def rb_update(
     tau: Tensor,
     couple: Callable[[Tensor], Tensor] | None = None,
     diff: Tensor | None = None,
-    weights: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """The Rao-Blackwellised fit: p = g_a(x_F | x_A) p(x_A), p(x_A) from weighted samples.
 
@@ -309,25 +308,19 @@ def rb_update(
         q_mean, q_cov: q per window; g_mean, g_cov: g_a per window; tau: (W,) B + eta;
         couple: optional hook on the normalised weights (see `reps_step`).
         diff: (W, N, m) x - q_mean when the caller has it already.
-        weights: (W, N) the weights of the fit when the caller has them already (e.g.
-            pooled over an obstacle encounter); then `reward`, `tau` and `couple` are
-            not used.
     Returns:
         new mean (W, m), new covariance (W, m, m), effective sample size (W,).
     """
     if diff is None:
         diff = x - q_mean[:, None, :]
     prec_g_a = masked_inverse(g_cov, active)  # (W, m, m), zero off the active block
-    if weights is None:
-        # log g_a(x_A) - log q(x_A) up to a per-window constant (cancels in the softmax)
-        logw = reward / tau[:, None] + _log_ratio(
-            diff, g_mean - q_mean, prec_g_a, masked_inverse(q_cov, active)
-        )
-        w = torch.softmax(logw, -1)
-        if couple is not None:
-            w = couple(w)
-    else:
-        w = weights
+    # log g_a(x_A) - log q(x_A) up to a per-window constant (cancels in the softmax)
+    logw = reward / tau[:, None] + _log_ratio(
+        diff, g_mean - q_mean, prec_g_a, masked_inverse(q_cov, active)
+    )
+    w = torch.softmax(logw, -1)
+    if couple is not None:
+        w = couple(w)
     w = w / w.sum(-1, keepdim=True)
     ess = 1.0 / w.square().sum(-1)
     # weighted ML moments (eqs. 3.21-3.22, `weighted_moments`) from the centred samples:
