@@ -164,3 +164,61 @@ def test_demo_goal_bad_settings(robot, coupled, expect):
     cfg.window.coupled = coupled
     with pytest.raises(UserInputError, match=expect):
         demo_goal_reward(cfg, torch.zeros(3, 4, 2, dtype=F64), _setup())
+
+
+# ------------------------------------------------------------------ refined conditioning
+
+
+def _compose(overrides):
+    from pathlib import Path
+
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from torch_demoopt.config import register_configs
+    from torch_demoopt.config.schema import check_choices
+
+    register_configs()
+    conf_dir = str(Path(__file__).resolve().parents[2] / "conf")
+    with initialize_config_dir(config_dir=conf_dir, version_base="1.3"):
+        cfg = OmegaConf.to_object(hydra_compose("config", overrides=overrides))
+    check_choices(cfg)
+    return cfg
+
+
+def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_the_goal():
+    """The demos' ProMP conditioned on box 4 runs the arm into setting B's wall;
+    `refine_conditioned` (30 iterations) gets it clear and keeps the hand on the box."""
+    from torch_demoopt.costs.joint_limits import clip_to_limits
+    from torch_demoopt.costs.robot_obstacle import robot_collision_free
+    from torch_demoopt.promp.pipeline import promp_from_distribution, trajectory_gaussian
+    from torch_demoopt.tasks import TASKS, build_joint_task
+    from torch_demoopt.tasks.joint import condition_on_end_effector, refine_conditioned
+
+    cfg = _compose(["scene=pick_place_b", "robot=kuka_iiwa14", "space=joint"])
+    jt = build_joint_task(cfg, TASKS[cfg.task.name](cfg))
+    prob = jt.joint
+    goal = jt.goals[3]  # box 4, never demonstrated
+    demos = promp_from_distribution(prob.demo_dist_joint, cfg.promp)
+    conditioned = condition_on_end_effector(demos, jt.setup, goal, cfg.promp.observation_std)
+    refined, result = refine_conditioned(
+        cfg, jt, conditioned, goal, torch.Generator().manual_seed(0)
+    )
+    assert result.iterations == cfg.robot.refine_iterations == 30
+    sdf = prob.base.sdf_in_base(prob.sdf)
+    T = prob.demo_dist.T  # noqa: N806
+
+    def clear_and_end(promp):
+        g = torch.Generator().manual_seed(1)
+        q = trajectory_gaussian(promp, T).sample(300, g)  # (n, T, D) [rad]
+        q = clip_to_limits(q, prob.lower, prob.upper)
+        free = robot_collision_free(q, prob.spheres, sdf).double().mean()
+        end = end_effector_world(jt.setup, q.mean(0)[-1])  # the mean's end point
+        return float(free), float((end - goal).norm())
+
+    free_before, _ = clear_and_end(conditioned)
+    free_after, err_after = clear_and_end(refined)
+    assert free_before < 0.1  # the conditioning alone goes through the wall (0.00)
+    assert free_after > 0.8  # measured 0.93 from this start, the demos' ProMP
+    assert err_after < 0.01  # [m]: still at the box
