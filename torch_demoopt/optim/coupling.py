@@ -100,7 +100,8 @@ def shared_weights(
             means.append(mean)
         # one reward call for every encounter's pooled mean (a call per encounter cost
         # more than the rollouts' own call for the 7-DoF arm's forward kinematics)
-        probe_reward = reward_fn(probes)  # (G, T)
+        with torch.inference_mode(False):  # the reward may use autograd (optimize's note)
+            probe_reward = reward_fn(probes.clone())  # (G, T)
         for g, (t0, t1) in enumerate(groups):
             pool = pooled[g]
             if bool((probe_reward[g, t0:t1] < 0).any()):

@@ -320,60 +320,66 @@ def optimize(
         active = active.repeat_interleave(D, dim=-1)  # (W, m)
         if float(total_reward) >= best_reward:  # the policy these rollouts came from
             best_reward, best_q_w = float(total_reward), q_w
-        if window.coupled and not bool(active.any()):
-            # No sample is penalised anywhere: every window's update is its analytic
-            # interpolation towards d. Done per window, the interpolations of overlapping
-            # marginals disagree slightly and the consensus loses the demos' correlations;
-            # done once for the whole trajectory against the windowed demo target (the
-            # Gauss-Markov chain of d's windows) it is exact and consistent, and converges
-            # to that target (measured on heee, window 11: KL to d 31 instead of 2300).
-            new_mean, new_cov, info = reps_step(
-                x.reshape(1, N, T * D),
-                torch.zeros_like(total_reward).expand(1, N),
-                torch.zeros(1, T * D, dtype=torch.bool, device=x.device),
-                q_global.flat_mean[None],
-                q_global.covariance[None],
-                chain_target,
-                config.B,
-                config.epsilon * T / S,  # the bound of the ~T/S windows the trajectory spans
-                eta_global,
-            )
-            eta_global = info.eta
-            q_global = TrajectoryGaussian.from_flat(new_mean[0], new_cov[0], D)
-            q_w = q_global.windows(windows.starts.to(demos.mean.device), S)
-            kl_d = q_global.kl(demos)
-        elif consensus is not None:  # window.consensus == "global"
-            q_global, info = consensus.step(x, r, q_global, config.B, config.epsilon, eta, couple)
-            eta = info.eta
-            q_w = q_global.windows(windows.starts.to(demos.mean.device), S)
-            kl_d = q_global.kl(demos)
-        else:
-            new_mean, new_cov, info = reps_step(
-                xw,
-                reward,
-                active,
-                q_w.flat_mean,
-                q_w.covariance,
-                target,
-                config.B,
-                config.epsilon,
-                eta,
-                couple,
-                window.coupled,
-            )
-            eta = info.eta
-            if keep is not None:  # kept windows enter every consensus unchanged
-                k = keep[:, None]
-                new_mean = torch.where(k, q_w0.flat_mean, new_mean)
-                new_cov = torch.where(k[..., None], q_w0.covariance, new_cov)
-                eta = torch.where(keep, eta_init, eta) if eta_init is not None else eta
-            if window.coupled:
-                q_global, _ = average_merge(new_mean, new_cov, windows, D)  # consensus
+        # The update is pure tensor algebra: without autograd's bookkeeping of versions and
+        # views (inference mode) the small operations it consists of run 10-15 % faster
+        # (benchmarks/run.py); rewards are evaluated outside it (`coupling`).
+        with torch.inference_mode():
+            if window.coupled and not bool(active.any()):
+                # No sample is penalised anywhere: every window's update is its analytic
+                # interpolation towards d. Done per window, the interpolations of overlapping
+                # marginals disagree slightly and the consensus loses the demos' correlations;
+                # done once for the whole trajectory against the windowed demo target (the
+                # Gauss-Markov chain of d's windows) it is exact and consistent, and converges
+                # to that target (measured on heee, window 11: KL to d 31 instead of 2300).
+                new_mean, new_cov, info = reps_step(
+                    x.reshape(1, N, T * D),
+                    torch.zeros_like(total_reward).expand(1, N),
+                    torch.zeros(1, T * D, dtype=torch.bool, device=x.device),
+                    q_global.flat_mean[None],
+                    q_global.covariance[None],
+                    chain_target,
+                    config.B,
+                    config.epsilon * T / S,  # the bound of the ~T/S windows the trajectory spans
+                    eta_global,
+                )
+                eta_global = info.eta
+                q_global = TrajectoryGaussian.from_flat(new_mean[0], new_cov[0], D)
+                q_w = q_global.windows(windows.starts.to(demos.mean.device), S)
+                kl_d = q_global.kl(demos)
+            elif consensus is not None:  # window.consensus == "global"
+                q_global, info = consensus.step(
+                    x, r, q_global, config.B, config.epsilon, eta, couple
+                )
+                eta = info.eta
                 q_w = q_global.windows(windows.starts.to(demos.mean.device), S)
                 kl_d = q_global.kl(demos)
             else:
-                q_w = TrajectoryGaussian.from_flat(new_mean, new_cov, D)
-                kl_d = q_w.kl(d_w).sum()
+                new_mean, new_cov, info = reps_step(
+                    xw,
+                    reward,
+                    active,
+                    q_w.flat_mean,
+                    q_w.covariance,
+                    target,
+                    config.B,
+                    config.epsilon,
+                    eta,
+                    couple,
+                    window.coupled,
+                )
+                eta = info.eta
+                if keep is not None:  # kept windows enter every consensus unchanged
+                    k = keep[:, None]
+                    new_mean = torch.where(k, q_w0.flat_mean, new_mean)
+                    new_cov = torch.where(k[..., None], q_w0.covariance, new_cov)
+                    eta = torch.where(keep, eta_init, eta) if eta_init is not None else eta
+                if window.coupled:
+                    q_global, _ = average_merge(new_mean, new_cov, windows, D)  # consensus
+                    q_w = q_global.windows(windows.starts.to(demos.mean.device), S)
+                    kl_d = q_global.kl(demos)
+                else:
+                    q_w = TrajectoryGaussian.from_flat(new_mean, new_cov, D)
+                    kl_d = q_w.kl(d_w).sum()
         stats = {
             "reward/mean": float(total_reward),
             "kl/demos": float(kl_d),
@@ -411,6 +417,7 @@ def optimize(
     bar.close()
     if exact is not None:  # bit-exact reuse of the windows the change did not reach
         q_w = _restore(q_w, q_w0, exact)
+    q_w, eta = _ordinary(q_w), _ordinary(eta)
 
     final, merge_info = merge_windows(
         merge.kind,
@@ -472,6 +479,16 @@ def _kept_windows(
     touched[steps[reopt].reshape(-1)] = True
     exact = ~reopt & ~touched[steps].any(-1)
     return ~reopt, exact
+
+
+def _ordinary(value):
+    """A tensor (or the Gaussian of tensors) made in inference mode as an ordinary one, so
+    a caller can use it with autograd or modify it in place."""
+    if isinstance(value, TrajectoryGaussian):
+        return TrajectoryGaussian(_ordinary(value.mean), _ordinary(value.covariance))
+    if isinstance(value, Tensor) and value.is_inference():
+        return value.clone()
+    return value
 
 
 def _restore(
