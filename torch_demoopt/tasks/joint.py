@@ -75,6 +75,7 @@ import torch
 from torch import Tensor
 
 from torch_demoopt.config.schema import RobotConfig
+from torch_demoopt.costs.obstacle import _check_number
 from torch_demoopt.costs.robot_obstacle import EndEffectorGoalReward
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.robots import (
@@ -430,16 +431,10 @@ def build_joint_task(cfg, task_problem, setup: RobotSetup | None = None) -> Join
 def _goal_settings(cfg) -> tuple[float, float]:
     """(goal_weight, goal_threshold) of ``robot.*``, checked."""
     rc = cfg.robot
-    values = []
-    for name in ("goal_weight", "goal_threshold"):
-        v = getattr(rc, name)
-        if (
-            isinstance(v, bool)
-            or not isinstance(v, (int, float))
-            or not (math.isfinite(v) and v >= 0)
-        ):
-            raise UserInputError(f"robot.{name}={v!r} must be a finite number >= 0.")
-        values.append(float(v))
+    values = [
+        _check_number(getattr(rc, k), f"robot.{k}", False)
+        for k in ("goal_weight", "goal_threshold")
+    ]
     if values[0] > 0 and not cfg.window.coupled:
         raise UserInputError(
             f"robot.goal_weight={values[0]} needs whole trajectories in the reward, but "
@@ -471,16 +466,7 @@ def demo_goal_reward(cfg, demos: Tensor, setup: RobotSetup) -> EndEffectorGoalRe
         return None
     K, T, dim = demos.shape  # noqa: N806
     rc = cfg.robot
-    floor = rc.goal_min_std
-    if (
-        isinstance(floor, bool)
-        or not isinstance(floor, (int, float))
-        or not (math.isfinite(floor) and floor > 0)
-    ):
-        raise UserInputError(
-            f"robot.goal_min_std={floor!r} must be a number > 0 [world units] (the smallest "
-            "std of the goal regions)."
-        )
+    floor = _check_number(rc.goal_min_std, "robot.goal_min_std [world units]", True)
     steps = rc.goal_steps
     if not isinstance(steps, (list, tuple)) or not steps:
         raise UserInputError(
@@ -496,7 +482,7 @@ def demo_goal_reward(cfg, demos: Tensor, setup: RobotSetup) -> EndEffectorGoalRe
     x = demos[:, idx].transpose(0, 1)  # (G, K, dim)
     mean = x.mean(1)
     eye = torch.eye(dim, dtype=demos.dtype, device=demos.device)
-    cov = float(floor) ** 2 * eye.expand(len(idx), dim, dim)
+    cov = floor**2 * eye.expand(len(idx), dim, dim)
     if K > 1:
         e = x - mean[:, None]
         cov = cov + e.transpose(1, 2) @ e / (K - 1)
