@@ -16,6 +16,15 @@ merge). Each problem: one warm-up run, then the median of 3 timed runs, reported
 and per iteration, against the targets. One extra letter run is profiled with cProfile
 (top 15 functions by cumulative time, and by own time) so the slow parts are visible.
 
+**Dispatch floor.** Each problem's tensor operations per iteration are counted (a
+`TorchFunctionMode` that counts every torch call except attribute reads such as `.shape`,
+over a 21- minus a 1-iteration run), and the cost of one operation on tiny tensors is
+measured (the median over add, mul, sum, where, bmm and a Cholesky factorisation of 3x3
+inputs, in inference mode, as the update runs). Their product is what the iteration would
+cost in eager PyTorch if every operation's arithmetic took no time at all: a lower bound
+for this sequence of operations, which tells whether a target is reachable by faster
+arithmetic or only by fewer operations.
+
 Run: ``.venv/bin/python benchmarks/run.py`` (from the repo root). Writes
 benchmarks/results.json and benchmarks/timing.png; prints a table.
 """
@@ -34,6 +43,7 @@ import time
 from pathlib import Path
 
 import torch
+from torch.overrides import TorchFunctionMode
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from evaluate_letters import (  # noqa: E402  (sibling script, shared scene + helpers)
@@ -182,6 +192,62 @@ def time_problem(name: str, problem: dict) -> dict:
     }
 
 
+class _CountOps(TorchFunctionMode):
+    """Counts torch calls (functions, methods, operators), not attribute reads."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls = 0
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):
+        if getattr(func, "__name__", "") != "__get__":  # .shape, .dtype, ...
+            self.calls += 1
+        return func(*args, **(kwargs or {}))
+
+
+def ops_per_iteration(problem: dict) -> float:
+    """Tensor operations of one iteration: a 21- minus a 1-iteration run, over 20."""
+    counts = []
+    for iterations in (1, 21):
+        config = OptimizerConfig(samples=SAMPLES, iterations=iterations, tol=0.0)
+        with _CountOps() as counter:
+            optimize(
+                problem["demos"],
+                problem["reward"],
+                config,
+                problem["window"],
+                MergeConfig(),
+                torch.Generator().manual_seed(0),
+            )
+        counts.append(counter.calls)
+    return (counts[1] - counts[0]) / 20
+
+
+def dispatch_cost_us(repeats: int = 20000) -> float:
+    """Median cost [us] of one eager operation on tiny tensors, in inference mode."""
+    a = torch.ones(3, dtype=torch.float64)
+    m = torch.eye(3, dtype=torch.float64).expand(2, 3, 3).contiguous()
+    ops = [
+        lambda: a + a,
+        lambda: a * a,
+        lambda: a.sum(-1),
+        lambda: torch.where(a > 0, a, a),  # two operations
+        lambda: m @ m,
+        lambda: torch.linalg.cholesky_ex(m),
+    ]
+    per_op = [1.0, 1.0, 1.0, 2.0, 1.0, 1.0]
+    costs = []
+    with torch.inference_mode():
+        for op, n in zip(ops, per_op, strict=True):
+            for _ in range(repeats // 10):
+                op()
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                op()
+            costs.append((time.perf_counter() - t0) / repeats / n * 1e6)
+    return statistics.median(costs)
+
+
 def profile_letter(problem: dict, top: int = 15) -> dict:
     prof = cProfile.Profile()
     prof.enable()
@@ -223,6 +289,15 @@ def plot(rows: list[dict], path: Path) -> None:
             linestyles="--",
             label="target" if i == 0 else None,
         )
+        if "dispatch_floor_seconds_per_run" in r:
+            ax.hlines(
+                r["dispatch_floor_seconds_per_run"],
+                i - 0.4,
+                i + 0.4,
+                colors="tab:gray",
+                linestyles=":",
+                label="dispatch floor (no arithmetic)" if i == 0 else None,
+            )
         ax.annotate(
             f"{r['seconds_per_run_median']:.2f} s\n({r['ms_per_iteration']:.1f} ms/it)",
             (i + 0.2, r["seconds_per_run_median"]),
@@ -244,6 +319,14 @@ def main() -> None:
     load_before = list(os.getloadavg())
     problems = {"letter": problem_letter(), "3d": problem_3d()}
     rows = [time_problem(name, p) for name, p in problems.items()]
+    per_op = dispatch_cost_us()
+    for row, p in zip(rows, problems.values(), strict=True):
+        row["ops_per_iteration"] = ops_per_iteration(p)
+        row["dispatch_us_per_op"] = per_op
+        row["dispatch_floor_ms_per_iteration"] = row["ops_per_iteration"] * per_op * 1e-3
+        row["dispatch_floor_seconds_per_run"] = (
+            row["dispatch_floor_ms_per_iteration"] * ITERATIONS * 1e-3
+        )
     print("profiling one letter run (cProfile)", flush=True)
     prof = profile_letter(problems["letter"])
     machine = machine_info()
@@ -285,6 +368,8 @@ def main() -> None:
         ("target_seconds", "target s / run"),
         ("meets_target", "meets target"),
         ("speedup_needed", "x over target"),
+        ("ops_per_iteration", "ops / it"),
+        ("dispatch_floor_seconds_per_run", "dispatch floor s / run"),
         ("collision_free_rate_last_run", "collision-free"),
     ]
     print()
@@ -293,6 +378,10 @@ def main() -> None:
     print(
         f"machine: {machine['cpu']}, {machine['cpu_count']} cores, torch {machine['torch']}, "
         f"{machine['torch_threads']} thread; load average before {load_before}"
+    )
+    print(
+        f"dispatch floor: ops per iteration x {per_op:.2f} us per operation on tiny tensors "
+        "(the run's cost if no operation did any arithmetic)"
     )
     print()
     print("letter run, cProfile, top 15 by cumulative time:")

@@ -7,7 +7,15 @@ import torch
 from torch.testing import assert_close
 
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian, kl_divergence
-from torch_demoopt.optim.reps import DemoTarget, reps_dual, reps_step, reps_weights, solve_dual
+from torch_demoopt.optim.reps import (
+    DemoTarget,
+    _sampled_fit,
+    rb_update,
+    reps_dual,
+    reps_step,
+    reps_weights,
+    solve_dual,
+)
 
 DT = torch.float64
 
@@ -146,3 +154,46 @@ def test_float32_step_is_finite():
     )
     assert mean.dtype == torch.float32 and torch.isfinite(mean).all() and torch.isfinite(cov).all()
     assert math.isfinite(float(info.eta.max()))
+
+
+@pytest.mark.parametrize("with_couple", [False, True])
+def test_windows_without_active_coordinates_skip_the_sampled_fit_exactly(with_couple):
+    """`_sampled_fit` fits only the windows with an active coordinate; the result equals
+    `rb_update` over every window (whose update of an inactive window is g_a)."""
+    x, qm, qc, dm, dc = _window_problem(m=4, W=4, N=300, seed=3)
+    active = torch.tensor(
+        [[False] * 4, [True, True, False, False], [False] * 4, [True] * 4]
+    )  # windows 0 and 2 see nothing
+    reward = -(x * active[:, None, :]).square().sum(-1)  # zero exactly off the active block
+    g_mean, g_cov = dm, dc  # any Gaussian serves as the analytic part here
+    tau = torch.tensor([1.5, 2.0, 0.7, 3.0], dtype=DT)
+    diff = x - qm[:, None, :]
+    calls = []
+
+    def couple(w):  # pools windows 1 and 3, as one encounter would
+        calls.append(w.shape)
+        out = w.clone()
+        out[[1, 3]] = w[[1, 3]].mean(0)
+        return out
+
+    hook = couple if with_couple else None
+    full = rb_update(x, reward, active, qm, qc, g_mean, g_cov, tau, hook, diff)
+    skipped = _sampled_fit(x, reward, active, qm, qc, g_mean, g_cov, tau, hook, diff)
+    for a, b in zip(full, skipped, strict=True):
+        assert_close(b, a, rtol=1e-12, atol=1e-12)
+    assert_close(skipped[0][[0, 2]], g_mean[[0, 2]], rtol=0, atol=0)  # exactly g_a
+    assert_close(skipped[1][[0, 2]], g_cov[[0, 2]], rtol=0, atol=0)
+    assert_close(skipped[2][[0, 2]], torch.full((2,), 300.0, dtype=DT))  # uniform weights
+    if with_couple:
+        assert all(s == (4, 300) for s in calls)  # the hook always sees every window
+
+
+def test_sampled_fit_with_no_active_window_is_g():
+    x, qm, qc, dm, dc = _window_problem(m=3, W=2, N=50)
+    active = torch.zeros(2, 3, dtype=torch.bool)
+    reward = torch.zeros(2, 50, dtype=DT)
+    tau = torch.ones(2, dtype=DT)
+    mean, cov, ess = _sampled_fit(x, reward, active, qm, qc, dm, dc, tau, None, x - qm[:, None])
+    assert_close(mean, dm, rtol=0, atol=0)
+    assert_close(cov, dc, rtol=0, atol=0)
+    assert_close(ess, torch.full((2,), 50.0, dtype=DT))

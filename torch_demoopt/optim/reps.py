@@ -253,7 +253,7 @@ def reps_step(
     eta = solve_dual(f, B, epsilon, eta_init)
     tau = (B + eta).clamp_min(torch.finfo(x.dtype).tiny ** 0.5)
     g_mean, g_cov = interpolate(q_mean, prec_q, target, B / tau)
-    new_mean, new_cov, ess = rb_update(
+    new_mean, new_cov, ess = _sampled_fit(
         x, reward, active, q_mean, q_cov, g_mean, g_cov, tau, couple, diff
     )
     new_mean, new_cov, kl_step, frac = _kl_guard(
@@ -287,6 +287,58 @@ def interpolate(
     h = a * target.prec_mean + (1.0 - a) * (prec_q @ q_mean[..., None])[..., 0]
     g_mean = torch.cholesky_solve(h[..., None], chol_g)[..., 0]
     return g_mean, symmetrize(torch.cholesky_inverse(chol_g))
+
+
+def _sampled_fit(
+    x: Tensor,
+    reward: Tensor,
+    active: Tensor,
+    q_mean: Tensor,
+    q_cov: Tensor,
+    g_mean: Tensor,
+    g_cov: Tensor,
+    tau: Tensor,
+    couple: Callable[[Tensor], Tensor] | None,
+    diff: Tensor,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """`rb_update` on the windows with an active coordinate; the others' update is g_a.
+
+    A window without active coordinates has zero reward on every sample, uniform weights
+    and p = g_a exactly (module docstring), which `rb_update` would return after products
+    with zero matrices. Skipping them is exact (the coupling pools only windows that
+    contain an active step) and halves the fit's work on the letter benchmark, where about
+    15 of the 31 windows see a penalty.
+    """
+    rows = active.any(-1)  # (W,)
+    if bool(rows.all()):
+        return rb_update(x, reward, active, q_mean, q_cov, g_mean, g_cov, tau, couple, diff)
+    W, N = reward.shape  # noqa: N806
+    new_mean, new_cov = g_mean.clone(), g_cov.clone()
+    ess = torch.full_like(tau, float(N))  # 1 / sum(w^2) of uniform weights
+    if not bool(rows.any()):
+        return new_mean, new_cov, ess
+    idx = rows.nonzero()[:, 0]
+    couple_rows = None
+    if couple is not None:
+
+        def couple_rows(w: Tensor) -> Tensor:
+            full = w.new_full((W, N), 1.0 / N)  # the skipped windows' uniform weights
+            full[idx] = w
+            return couple(full)[idx]
+
+    new_mean[idx], new_cov[idx], ess[idx] = rb_update(
+        x[idx],
+        reward[idx],
+        active[idx],
+        q_mean[idx],
+        q_cov[idx],
+        g_mean[idx],
+        g_cov[idx],
+        tau[idx],
+        couple_rows,
+        diff[idx],
+    )
+    return new_mean, new_cov, ess
 
 
 def rb_update(
