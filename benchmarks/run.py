@@ -281,22 +281,16 @@ def plot(rows: list[dict], path: Path) -> None:
     )
     for i, r in enumerate(rows):
         ax.plot([i] * len(r["seconds_per_run_all"]), r["seconds_per_run_all"], "k.", ms=6)
-        ax.hlines(
-            r["target_seconds"],
-            i - 0.4,
-            i + 0.4,
-            colors="tab:red",
-            linestyles="--",
-            label="target" if i == 0 else None,
-        )
-        if "dispatch_floor_seconds_per_run" in r:
+        lines = [("target_seconds", "tab:red", "--", "target")]
+        lines.append(("dispatch_floor_seconds_per_run", "tab:gray", ":", "dispatch floor"))
+        for key, color, style, label in lines:
             ax.hlines(
-                r["dispatch_floor_seconds_per_run"],
+                r[key],
                 i - 0.4,
                 i + 0.4,
-                colors="tab:gray",
-                linestyles=":",
-                label="dispatch floor (no arithmetic)" if i == 0 else None,
+                colors=color,
+                linestyles=style,
+                label=label if i == 0 else None,
             )
         ax.annotate(
             f"{r['seconds_per_run_median']:.2f} s\n({r['ms_per_iteration']:.1f} ms/it)",
