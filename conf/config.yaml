@@ -27,11 +27,11 @@ device: cpu      # cpu | cuda | auto
 
 hydra:
   run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
   sweep:
-    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
     # one folder (= one TensorBoard run) per job, named by what the job overrides
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}_${demoopt_dirname:${hydra.job.override_dirname}}
   job:
     chdir: false
     config:

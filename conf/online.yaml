@@ -23,10 +23,10 @@ device: cpu
 
 hydra:
   run:
-    dir: outputs/online/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/online/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
   sweep:
-    dir: outputs/multirun/online/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    dir: outputs/multirun/online/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
+    subdir: ${hydra.job.num}_${demoopt_dirname:${hydra.job.override_dirname}}
   job:
     chdir: false
     config:

@@ -51,7 +51,8 @@ With a robot (``robot=planar_2link | kuka_iiwa14 | urdf``, torch_demoopt/tasks/j
 Errors a user can fix (bad value, missing file, impossible setting) print one line
 ``error: ...`` on stderr and exit with code 2, without a traceback; set
 TORCH_DEMOOPT_DEBUG=1 (or pass hydra.verbose=true) to get the traceback. Typos in config
-keys are caught by Hydra itself (structured configs) before the job starts.
+keys are caught by Hydra itself (structured configs) before the job starts, and keys
+appended with ``+`` by `check_known_keys` before anything runs.
 
 Torch runs single-threaded unless TORCH_DEMOOPT_THREADS says otherwise: on a small shared
 machine two threads are often much slower than one.
@@ -79,12 +80,13 @@ log = logging.getLogger(__name__)
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Run one job; returns the metrics. Writes the outputs listed in the module docstring."""
 
-    from torch_demoopt.config.schema import check_choices
+    from torch_demoopt.config.schema import check_choices, check_known_keys
     from torch_demoopt.metrics import compute_metrics, obstacle_cost
     from torch_demoopt.tasks import TASKS
     from torch_demoopt.tracking import TensorBoardLogger
 
     torch.set_num_threads(threads())
+    check_known_keys(cfg)
     conf = OmegaConf.to_object(cfg)  # schema dataclasses: what the library takes
     config_dict = OmegaConf.to_container(cfg, resolve=True)
     check_choices(conf)

@@ -49,6 +49,9 @@ CASES = [
     (["scene.obstacles=[{kind: triangle, center: [0, 0], radius: 1}]"], ["triangle"]),
     (["scene.obstacles=[{kind: circle, center: [0, 0], radius: -1}]"], ["radius"]),
     (["scene.obstacles=[{kind: circle, center: [-32.3, 20.7], radius: 5}]"], ["covers the start"]),
+    (["+optimizer.Bb=5"], ["optimizer.Bb is not a config key"]),  # '+' bypasses the schema
+    (["scene=from_mesh", "scene.path=box.stl"], ["scene.source='mesh'", "task=pick_place"]),
+    (["warm_start.samples=-3"], ["warm_start.samples=-3"]),  # was a traceback after the run
 ]
 
 

@@ -8,5 +8,5 @@ epsilon: 2.0     # KL bound per window and iteration [nats]
 samples: 200     # rollouts per iteration
 iterations: 100  # iteration cap
 zeta: 0.1        # start: diag(Sigma_D) + zeta (relative to the data variance)
-tol: 0.001
+tol: 0.001       # converged: reward and KL to the demos settle to this fraction (optimize.py)
 patience: 10

@@ -1,6 +1,6 @@
 # Scene from a point cloud (.ply / .pcd / .npy), e.g. a depth-camera scan of the table:
 #   python experiments/optimize.py scene=from_point_cloud scene.path=my_scan.ply
-# A synthetic scan of a preset: python -m torch_demoopt.scene.depth_camera \
+# A synthetic scan of a preset: python experiments/depth_scan.py \
 #   conf/scene/pick_place_d.yaml my_scan.ply
 # Occupancy -> fill -> distance transform on the grid below (torch_demoopt/scene/point_cloud.py).
 defaults:

@@ -135,6 +135,8 @@ def test_fit_handles_zero_variance_dof():
         Regularization(kind="bogus"),
         Regularization(kind="smooth", strength=1.5),
         Regularization(kind="ridge", strength=0.0),
+        Regularization(jitter=float("nan")),
+        Regularization(lengthscale=float("inf")),
     ],
 )
 def test_bad_regularisation_raises(reg):

@@ -135,6 +135,15 @@ def test_same_seed_same_result(demos_2d):
         (OptimizerConfig(), WindowConfig(size="1"), MergeConfig()),
         (OptimizerConfig(), WindowConfig(size="5"), MergeConfig(kind="bogus")),
         (OptimizerConfig(iterations=0), WindowConfig(size="5"), MergeConfig()),
+        (OptimizerConfig(zeta=float("nan")), WindowConfig(size="5"), MergeConfig()),
+        (OptimizerConfig(tol=float("inf")), WindowConfig(size="5"), MergeConfig()),
+        (OptimizerConfig(tol=float("nan")), WindowConfig(size="5"), MergeConfig()),
+        (OptimizerConfig(), WindowConfig(size="5"), MergeConfig(kind="blend", mismatch=-1.0)),
+        (
+            OptimizerConfig(),
+            WindowConfig(size="5"),
+            MergeConfig(kind="blend", mismatch=float("nan")),
+        ),
     ],
 )
 def test_bad_parameters_raise(demos_2d, config, window, merge):

@@ -28,7 +28,7 @@ def test_parse_window_size(size, T, expected):
     assert parse_window_size(size, T) == expected
 
 
-@pytest.mark.parametrize("size", [1, 42, "0/5", "abc", "1/0", True])
+@pytest.mark.parametrize("size", [1, 42, "0/5", "abc", "1/0", True, 3.5, "3.5"])
 def test_bad_window_sizes_raise(size):
     with pytest.raises(UserInputError):
         parse_window_size(size, 41)

@@ -179,3 +179,8 @@ def test_consensus_auto_is_global_in_joint_space_and_average_in_task_space():
     unresolved = compose([])
     with pytest.raises(UserInputError, match="auto is resolved"):
         validate(unresolved.optimizer, unresolved.window, unresolved.merge, 15, 3)
+
+
+def test_grid_resolution_zero_is_an_error_not_the_default():
+    with pytest.raises(UserInputError, match="resolution"):
+        build_pick_place_problem(compose([*SMALL, "scene.grid_resolution=0"]))

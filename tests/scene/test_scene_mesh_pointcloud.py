@@ -309,12 +309,20 @@ def test_camera_validation():
         PinholeCamera(fov_y=0.0)
 
 
-def test_depth_camera_command_line_writes_a_cloud_of_a_scene_preset(tmp_path, capsys):
-    from torch_demoopt.scene.depth_camera import _main
+def _depth_scan():
+    import importlib.util
 
+    path = Path(__file__).resolve().parents[2] / "experiments" / "depth_scan.py"
+    spec = importlib.util.spec_from_file_location("depth_scan", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_depth_camera_command_line_writes_a_cloud_of_a_scene_preset(tmp_path, capsys):
     preset = Path(__file__).resolve().parents[2] / "conf" / "scene" / "pick_place_b.yaml"
     out = tmp_path / "scan_b.ply"
-    _main([str(preset), str(out), "--width", "40", "--height", "30"])
+    _depth_scan().main([str(preset), str(out), "--width", "40", "--height", "30"])
     pts = load_point_cloud(out)
     assert 0 < len(pts) <= 40 * 30 and "2 obstacles" in capsys.readouterr().out
     assert float(pts[:, 2].max()) == pytest.approx(0.34, abs=0.02)  # the wall's top is seen
@@ -325,3 +333,29 @@ def test_in_memory_points_must_be_finite(bad):
     pts = torch.tensor([[0.0, 0.0, 0.0], [0.1, bad, 0.1]], dtype=torch.float64)
     with pytest.raises(UserInputError, match="point 1"):
         occupancy_grid(pts, (-0.2, -0.2, -0.1), (0.2, 0.2, 0.3), 9)
+
+
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("missing", "scene preset not found"),
+        ("no_obstacles", "no `obstacles` list"),
+        ("bad_suffix", ".txt"),
+    ],
+)
+def test_depth_camera_command_line_reports_user_errors_in_one_line(tmp_path, capsys, case, message):
+    preset = Path(__file__).resolve().parents[2] / "conf" / "scene" / "pick_place_b.yaml"
+    out = tmp_path / "scan.ply"
+    if case == "missing":
+        preset = tmp_path / "nope.yaml"
+    elif case == "no_obstacles":
+        preset = tmp_path / "empty.yaml"
+        preset.write_text("safety_radius: 0.05\n")
+    else:
+        out = tmp_path / "scan.txt"
+    with pytest.raises(SystemExit) as exit_info:
+        _depth_scan().main([str(preset), str(out), "--width", "20", "--height", "15"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and message in err and "\n" not in err
+    assert not out.exists()

@@ -18,16 +18,19 @@ the key), not here: the schema fixes names and types, the library fixes ranges.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
 
 from torch_demoopt.baselines.stomp import StompConfig
 from torch_demoopt.distributions.fit import Regularization
 from torch_demoopt.errors import UserInputError
-from torch_demoopt.optim.optimize import MergeConfig, OptimizerConfig, WindowConfig
+from torch_demoopt.optim.optimize import CONSENSUS, MergeConfig, OptimizerConfig, WindowConfig
 from torch_demoopt.optim.warm_start import WarmStartConfig
 from torch_demoopt.promp.pipeline import ProMPConfig
 
@@ -387,8 +390,64 @@ def check_choices(cfg: Config) -> None:
             "robot=kuka_iiwa14 (pick_place) or robot=urdf robot.urdf=<file> "
             "robot.ee_link=<link>."
         )
+    if not (isinstance(cfg.seed, int) and 0 <= cfg.seed < 2**62):
+        raise UserInputError(f"seed={cfg.seed!r} must be an integer between 0 and 2**62.")
+    cfg.warm_start.validate()  # also on a cold start: result.pt stores its window rewards
+    consensus = ("auto", *CONSENSUS)
+    if cfg.window.consensus not in consensus:
+        raise UserInputError(
+            f"window.consensus={cfg.window.consensus!r} is unknown; choose one of "
+            f"{list(consensus)}."
+        )
     if cfg.window.consensus == "auto":
-        cfg.window.consensus = "global" if cfg.space == "joint" else "average"
+        # independent windows have no consensus step (they are merged once, merge.kind)
+        joint = cfg.space == "joint" and cfg.window.coupled
+        cfg.window.consensus = "global" if joint else "average"
+
+
+def check_known_keys(cfg: DictConfig, prefix: str = "") -> None:
+    """Every key of a composed config is a field of its schema.
+
+    Hydra's ``+key=value`` appends keys even to a structured config, and
+    `OmegaConf.to_object` then sets them as extra attributes that nothing reads: a
+    misspelt ``+optimizer.Bb=5`` would run with B unchanged. Free-form fields (typed
+    ``dict``, e.g. ``online.obstacle``) are not checked inside.
+
+    Raises:
+        UserInputError: naming the first unknown key and the known ones beside it.
+    """
+    schema = OmegaConf.get_type(cfg)
+    known = (
+        {f.name for f in dataclasses.fields(schema)} if dataclasses.is_dataclass(schema) else None
+    )
+    for key in cfg.keys():
+        path = f"{prefix}{key}"
+        if known is not None and key not in known:
+            raise UserInputError(
+                f"{path} is not a config key; the keys of {prefix.rstrip('.') or 'the config'} "
+                f"are {sorted(known)}. Check the spelling (a '+' in front adds a key that "
+                "nothing reads)."
+            )
+        child = cfg._get_node(key)
+        if isinstance(child, DictConfig) and not child._is_missing() and not child._is_none():
+            check_known_keys(child, f"{path}.")
+
+
+def short_dirname(name: str, limit: int = 200) -> str:
+    """A sweep job's folder name: its overrides, cut to `limit` bytes plus a hash of the
+    whole when longer (a file name has at most 255 bytes; a sweep over a list of six
+    obstacles exceeded it and failed before any job ran). Hydra resolver
+    ``demoopt_dirname`` (conf/config.yaml ``hydra.sweep.subdir``)."""
+    name = name.replace("/", "_")  # a path in an override must not nest folders
+    if len(name.encode()) <= limit:
+        return name
+    digest = hashlib.sha1(name.encode()).hexdigest()[:10]
+    head = name.encode()[: limit - len(digest) - 1].decode(errors="ignore")
+    return f"{head}~{digest}"
+
+
+# registered at import: Hydra resolves the job folders before a job's code runs
+OmegaConf.register_new_resolver("demoopt_dirname", short_dirname, replace=True)
 
 
 def register_configs(cs: ConfigStore | None = None) -> None:

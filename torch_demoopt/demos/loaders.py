@@ -488,7 +488,7 @@ def load_demos(path: PathLike | Sequence[PathLike], points: int, **kw) -> Demons
     """
     if not isinstance(path, (str, os.PathLike)):
         return load_csv(path, points, **kw)
-    p = str(path)
+    p = os.path.expanduser(str(path))  # "~/demos.npz", as the scene and init paths
     if p.startswith("lasa:"):
         from torch_demoopt.demos.lasa import load_lasa
 

@@ -22,6 +22,7 @@ its range (or 1 if it is constant), so zero-variance dimensions do not give a si
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -60,8 +61,12 @@ class Regularization:
             )
         if self.kind == "ridge" and not self.strength > 0.0:
             raise UserInputError(f"regularization.strength={self.strength} must be > 0 for ridge")
-        if self.lengthscale <= 0.0 or self.jitter <= 0.0:
-            raise UserInputError("regularization.lengthscale and .jitter must be > 0")
+        for key in ("lengthscale", "jitter"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise UserInputError(
+                    f"task.regularization.{key}={value} must be a finite number > 0"
+                )
 
 
 def dof_scale(trajectories: Tensor) -> Tensor:
@@ -120,8 +125,8 @@ def uncorrelated_start(demo: TrajectoryGaussian, zeta: float) -> TrajectoryGauss
     zeta is relative to the per-DoF variance of d averaged over time, so it means the
     same whether the data are in mm or rad.
     """
-    if zeta < 0:
-        raise UserInputError(f"optimizer.zeta={zeta} must be >= 0")
+    if not (math.isfinite(zeta) and zeta >= 0):
+        raise UserInputError(f"optimizer.zeta={zeta} must be a finite number >= 0")
     scale = demo.variance.mean(0)  # (D,)
     diag = demo.covariance.diagonal() + zeta * scale.repeat(demo.T)
     return TrajectoryGaussian(demo.mean.clone(), torch.diag(diag))

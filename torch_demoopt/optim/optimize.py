@@ -94,7 +94,7 @@ class OptimizerConfig:
     samples: int = 200
     iterations: int = 100
     zeta: float = 0.1
-    tol: float = 1e-2
+    tol: float = 1e-3
     patience: int = 10
 
 
@@ -175,8 +175,13 @@ def validate(
         raise UserInputError(f"optimizer.epsilon={config.epsilon} must be > 0 (a KL bound in nats)")
     if config.iterations < 1:
         raise UserInputError(f"optimizer.iterations={config.iterations} must be >= 1")
-    if config.patience < 1 or config.tol < 0:
-        raise UserInputError("optimizer.patience must be >= 1 and optimizer.tol >= 0")
+    if config.patience < 1 or not (math.isfinite(config.tol) and config.tol >= 0):
+        raise UserInputError(
+            f"optimizer.patience={config.patience} must be >= 1 and optimizer.tol={config.tol} "
+            "a finite number >= 0 (0: never converged, run all iterations)"
+        )
+    if not (math.isfinite(config.zeta) and config.zeta >= 0):
+        raise UserInputError(f"optimizer.zeta={config.zeta} must be a finite number >= 0")
     windows = Windows.build(T, window.size, window.stride)
     if window.consensus == "auto":
         raise UserInputError(
@@ -215,6 +220,11 @@ def validate(
         raise UserInputError(f"merge.kind={merge.kind!r} is unknown; choose one of {list(MERGES)}")
     if merge.kind == "blend" and merge.samples < 2:
         raise UserInputError(f"merge.samples={merge.samples} must be >= 2")
+    if merge.kind == "blend" and not (math.isfinite(merge.mismatch) and merge.mismatch > 0):
+        raise UserInputError(
+            f"merge.mismatch={merge.mismatch} must be a finite number > 0 (the largest "
+            "Mahalanobis distance between overlapping pieces that still blend; default 3)"
+        )
     return windows
 
 

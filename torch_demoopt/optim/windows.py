@@ -29,6 +29,8 @@ def parse_window_size(size: int | float | str, T: int) -> int:  # noqa: N803
             points = round(float(frac) * T)
         elif isinstance(size, float) or (isinstance(size, str) and "." in size):
             value = float(size)
+            if value > 1.0 and not value.is_integer():
+                raise TypeError  # 3.5 points: neither a point count nor a fraction
             points = round(value * T) if value <= 1.0 else int(value)
         else:
             points = int(size)

@@ -23,6 +23,7 @@ residuals that show where the task-space result is infeasible for the robot.
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -414,6 +415,11 @@ def build_joint_space_problem(
         )
     if not isinstance(spheres, RobotSpheres) or spheres.robot is not robot:
         raise UserInputError("spheres must be RobotSpheres built for this same robot.")
+    if not (math.isfinite(min_joint_std) and min_joint_std >= 0):
+        raise UserInputError(
+            f"robot.min_joint_std={min_joint_std} must be a finite number >= 0 [rad] "
+            "(0: no variance floor)."
+        )
     demos_task = torch.as_tensor(demos_task)
     if not demos_task.is_floating_point():
         demos_task = demos_task.to(torch.float64)
@@ -432,10 +438,12 @@ def build_joint_space_problem(
         k, t, res = ik.worst()
         n_bad = int((ik.residual > max_ik_residual).sum())
         raise UserInputError(
-            f"IK cannot reach {n_bad} demo point(s) within {max_ik_residual} m; the worst is "
-            f"demo {k}, step {t}: target {demos_task[k, t].tolist()} m (world), error "
-            f"{res:.4g} m. Give the demos in metres, place the robot with base= so that they "
-            "lie inside its workspace (or shift/scale them), or raise max_ik_residual."
+            f"IK cannot reach {n_bad} demo point(s) within {max_ik_residual} (world units: "
+            f"the demos' and the robot's); the worst is demo {k}, step {t}: target "
+            f"{demos_task[k, t].tolist()}, error {res:.4g}. Give the demos in the robot's "
+            "units (metres for a URDF, the letters' mm for planar_2link), place the robot "
+            "with base= so that they lie inside its workspace (or shift/scale them), or raise "
+            "max_ik_residual."
         )
     if bool(ik.restarted.any()) and not bool(ik.restarted.all()):
         warnings.warn(

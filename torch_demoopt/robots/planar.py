@@ -77,7 +77,7 @@ class Planar2Link:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise UserInputError(
                     f"Planar2Link: link length {name}={value!r} must be a positive finite "
-                    "number of metres."
+                    "number in the task's units (the letters' mm, or metres)."
                 )
         if elbow not in _ELBOWS:
             raise UserInputError(

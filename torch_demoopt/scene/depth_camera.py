@@ -17,7 +17,7 @@ primitives (`Box`, `Sphere`) by ray casting and back-projects it to a point clou
 `scene.point_cloud.save_point_cloud` and read them back with ``scene.source=point_cloud``.
 From the shell (writes the cloud of a scene preset's obstacles)::
 
-    python -m torch_demoopt.scene.depth_camera conf/scene/pick_place_d.yaml scan_d.ply
+    python experiments/depth_scan.py conf/scene/pick_place_d.yaml scan_d.ply
 """
 
 from __future__ import annotations
@@ -196,33 +196,3 @@ def synthetic_scan(
             depth.shape, generator=generator, dtype=dtype, device=generator.device
         ).to(device=depth.device)
     return c + dirs * (depth / cos)[:, None]
-
-
-def _main(argv: Sequence[str] | None = None) -> None:
-    import argparse
-
-    from omegaconf import OmegaConf
-
-    from torch_demoopt.scene.point_cloud import save_point_cloud
-    from torch_demoopt.scene.primitives import primitive_from_dict
-
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument(
-        "scene",
-        help="scene preset yaml with an `obstacles` list (e.g. conf/scene/pick_place_d.yaml)",
-    )
-    ap.add_argument("out", help="output point cloud (.ply, .npy or .pcd)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the depth noise")
-    ap.add_argument("--width", type=int, default=DEFAULT_CAMERA.width)
-    ap.add_argument("--height", type=int, default=DEFAULT_CAMERA.height)
-    args = ap.parse_args(argv)
-    cfg = OmegaConf.load(args.scene)
-    prims = [primitive_from_dict(d, 3, index=i) for i, d in enumerate(cfg.get("obstacles", []))]
-    cam = PinholeCamera(width=args.width, height=args.height)
-    pts = synthetic_scan(prims, cam, torch.Generator().manual_seed(args.seed))
-    save_point_cloud(args.out, pts)
-    print(f"{args.out}: {len(pts)} points of {len(prims)} obstacles")
-
-
-if __name__ == "__main__":
-    _main()

@@ -118,6 +118,14 @@ def build_letter_problem(cfg) -> LetterProblem:
     demos = demos.to(dtype=dtype, device=device)
     demo_dist = fit_trajectory_gaussian(demos.positions, task.regularization)
 
+    if sc.source != "primitives" or sc.path:
+        # the letter task builds its field from `scene.obstacles` only; reading the file
+        # silently as nothing would run the task without the obstacle the user gave
+        raise UserInputError(
+            f"scene.source={sc.source!r} (scene.path={sc.path!r}): the letter task takes "
+            "its obstacles as primitives (scene.obstacles) only; meshes and point clouds "
+            "are read by task=pick_place."
+        )
     scene = Scene.from_config(list(sc.obstacles), demos.D, sc.safety_radius)
     if not (sc.grid_margin >= 0):
         raise UserInputError(

@@ -141,7 +141,9 @@ def build_scene(
         raise UserInputError(
             f"scene.source={sc.source!r} is unknown; choose one of {list(SCENE_SOURCES)}."
         )
-    resolution = sc.grid_resolution or DEFAULT_GRID_RESOLUTION[3]
+    resolution = sc.grid_resolution
+    if resolution is None:  # null: the default; 0 is an error of grid_sdf
+        resolution = DEFAULT_GRID_RESOLUTION[3]
     if sc.source == "primitives":
         if sc.path:
             raise UserInputError(
