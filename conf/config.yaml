@@ -32,6 +32,11 @@ hydra:
     dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
     # one folder (= one TensorBoard run) per job, named by what the job overrides
     subdir: ${hydra.job.num}_${demoopt_dirname:${hydra.job.override_dirname}}
+  callbacks:
+    # a sweep job's user error ends that job only; this names the failed jobs at the
+    # end and sets the exit code (torch_demoopt/cli.py)
+    failed_jobs:
+      _target_: torch_demoopt.cli.FailedJobsReport
   job:
     chdir: false
     config:

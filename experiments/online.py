@@ -78,6 +78,12 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             "experiments/online.py runs the pick-and-place task in task space with this "
             f"method: got task={conf.task.name}, space={conf.space}, method={conf.method}."
         )
+    if conf.init or conf.robot.name != "none":
+        raise UserInputError(
+            "experiments/online.py starts from the demonstrations and warm-starts itself "
+            f"at every update, in task space: it takes no init (init={conf.init}) and no "
+            f"robot (robot={conf.robot.name}); drop them."
+        )
     if conf.scene.source != "primitives":
         raise UserInputError(
             f"scene.source={conf.scene.source}: the online demo moves a primitive through a "
@@ -279,6 +285,8 @@ def _scalars(metrics: dict) -> dict:
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     m = run_guarded(lambda: run(cfg, run_dir), run_dir, ("metrics.json",))
+    if m is None:  # failed inside a sweep: recorded in its folder, the sweep goes on
+        return
     log.info(
         "%d updates: max %.0f ms (budget %.0f ms), collision-free >= %.2f at %.0f%% of them -> %s",
         m["updates"],

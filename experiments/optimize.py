@@ -98,6 +98,12 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         raise UserInputError(
             "method=stomp runs in task space only; drop space=joint (or use method=reps)."
         )
+    if conf.method == "stomp" and (conf.robot.name != "none" or conf.init):
+        raise UserInputError(
+            "method=stomp optimises one task-space trajectory from scratch: it takes no "
+            f"robot (robot={conf.robot.name}) and no warm start (init={conf.init}); drop "
+            "them, or use method=reps."
+        )
     problem = TASKS[conf.task.name](conf)
     if conf.method == "stomp":
         try:
@@ -544,6 +550,8 @@ def warm_start_record(conf, result, reward_fn, project=None) -> dict:
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     metrics = run_guarded(lambda: run(cfg, run_dir), run_dir, ("result.pt", "metrics.json"))
+    if metrics is None:  # failed inside a sweep: recorded in its folder, the sweep goes on
+        return
     keys = (
         "collision_free_rate",
         "safety_free_rate",

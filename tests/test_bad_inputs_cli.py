@@ -52,6 +52,7 @@ CASES = [
     (["+optimizer.Bb=5"], ["optimizer.Bb is not a config key"]),  # '+' bypasses the schema
     (["scene=from_mesh", "scene.path=box.stl"], ["scene.source='mesh'", "task=pick_place"]),
     (["warm_start.samples=-3"], ["warm_start.samples=-3"]),  # was a traceback after the run
+    (["method=stomp", "robot=planar_2link"], ["method=stomp", "robot=planar_2link"]),
 ]
 
 

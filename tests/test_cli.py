@@ -102,6 +102,32 @@ def test_multirun_makes_one_folder_per_job(tmp_path):
         assert list((sweep / job).glob("events.out.tfevents.*"))
 
 
+def test_a_failing_sweep_job_ends_only_itself(tmp_path):
+    """One impossible combination (60 samples for a 15 x 2 window) fails its job; the other
+    job completes, the failure is recorded in its folder, and the sweep exits with code 2."""
+    sweep = tmp_path / "sweep"
+    proc = run_cli(
+        [
+            "-m",
+            *[a for a in TINY if not a.startswith(("window.size", "optimizer.samples"))],
+            "optimizer.samples=25",
+            "window.size=15,5",
+            "logger.figures=false",
+            f"hydra.sweep.dir={sweep}",
+        ],
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr + proc.stdout
+    failed, good = sorted(p for p in sweep.iterdir() if p.is_dir())
+    assert failed.name.endswith("window.size=15") and good.name.endswith("window.size=5")
+    assert (failed / "error.txt").read_text().startswith("2 error: optimizer.samples=25")
+    assert not (failed / "result.pt").exists() and not (failed / "metrics.json").exists()
+    assert (good / "metrics.json").is_file() and (good / "result.pt").is_file()
+    assert not (good / "error.txt").exists()
+    assert "1 sweep job(s) failed (job 0" in proc.stderr
+
+
 @pytest.mark.parametrize(
     "override, expect, code",
     [

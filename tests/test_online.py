@@ -115,6 +115,7 @@ def test_online_demo_through_the_depth_camera(tmp_path):
         ("online.budget=0", "online.budget"),
         ("scene=from_point_cloud", "online.scene_source"),
         ("online.scene_source=lidar", "online.scene_source"),
+        ("robot=kuka_iiwa14", "no robot"),  # was ignored without a word
     ],
 )
 def test_online_demo_bad_input(tmp_path, override, word):
