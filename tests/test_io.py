@@ -80,6 +80,7 @@ def test_round_trip(tmp_path):
         ({"format": "something.else", "version": VERSION}, "not a torch_demoopt result"),
         ([1, 2, 3], "not a torch_demoopt result"),
         ({"format": FORMAT, "version": VERSION, "final": {}}, "incomplete"),
+        ({"format": "torch_demoopt.stomp_result", "version": 1}, "load_stomp_result"),
     ],
 )
 def test_foreign_or_unknown_files_fail(tmp_path, payload, match):
@@ -95,6 +96,10 @@ def test_missing_and_garbage_files_fail(tmp_path):
     (tmp_path / "junk.pt").write_text("not a torch file")
     with pytest.raises(UserInputError, match="cannot be read"):
         load_result(tmp_path / "junk.pt")
+    (tmp_path / "metrics.json").write_text('{"collision_free_rate": 1.0}' * 50)
+    with pytest.raises(UserInputError, match="give the result.pt of a run") as info:
+        load_result(tmp_path / "metrics.json")
+    assert len(str(info.value)) < 400  # torch's own message can run to pages
 
 
 def test_unstorable_extra_writes_nothing(tmp_path):

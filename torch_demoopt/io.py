@@ -213,13 +213,20 @@ def load_result(path: str | os.PathLike, map_location="cpu") -> LoadedResult:
     try:
         data = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as e:  # noqa: BLE001 - any unpickling failure means "not our file"
+        why = " ".join(str(e).split())
+        why = why if len(why) <= 160 else why[:157] + "..."  # torch's text can run to pages
         raise UserInputError(
-            f"{path}: cannot be read as a torch_demoopt result ({type(e).__name__}: {e})."
+            f"{path}: cannot be read as a torch_demoopt result ({type(e).__name__}: {why}); "
+            "give the result.pt of a run."
         ) from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         found = data.get("format") if isinstance(data, dict) else type(data).__name__
+        hint = ""
+        if isinstance(found, str) and "stomp" in found.lower():
+            hint = " It is a method=stomp result: read it with tasks.stomp_run.load_stomp_result."
         raise UserInputError(
-            f"{path}: not a torch_demoopt result file (format {found!r}, expected {FORMAT!r})."
+            f"{path}: not a torch_demoopt result file (format {found!r}, expected "
+            f"{FORMAT!r}).{hint}"
         )
     if data.get("version") != VERSION:
         raise UserInputError(

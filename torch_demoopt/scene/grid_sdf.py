@@ -68,17 +68,20 @@ def _resolution(resolution, dim: int) -> tuple[int, ...]:
         res = tuple(resolution)
     except TypeError:
         raise UserInputError(
-            f"grid resolution must be an int or {dim} ints (x, y[, z]), got {resolution!r}."
+            f"grid resolution (scene.grid_resolution) must be an int or {dim} ints "
+            f"(x, y[, z]), got {resolution!r}."
         ) from None
     if len(res) != dim or not all(
         isinstance(r, numbers.Integral) and not isinstance(r, bool) for r in res
     ):
         raise UserInputError(
-            f"grid resolution must be an int or {dim} ints (x, y[, z]), got {resolution!r}."
+            f"grid resolution (scene.grid_resolution) must be an int or {dim} ints "
+            f"(x, y[, z]), got {resolution!r}."
         )
     if any(r < 2 for r in res):
         raise UserInputError(
-            f"grid resolution counts grid points per axis and must be >= 2, got {list(res)}."
+            f"grid resolution (scene.grid_resolution) counts grid points per axis and must "
+            f"be >= 2, got {list(res)}."
         )
     return tuple(int(r) for r in res)
 

@@ -163,7 +163,7 @@ def build_scene(
     if not sc.path:
         raise UserInputError(
             f"scene.source={sc.source} needs a file: set scene.path=<file> (e.g. "
-            "scene.path=my_scan.ply)."
+            f"scene.path={'my_mesh.stl' if sc.source == 'mesh' else 'my_scan.ply'})."
         )
     if list(sc.obstacles):
         raise UserInputError(
