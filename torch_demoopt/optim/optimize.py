@@ -180,8 +180,6 @@ def validate(
             f"optimizer.patience={config.patience} must be >= 1 and optimizer.tol={config.tol} "
             "a finite number >= 0 (0: never converged, run all iterations)"
         )
-    if not (math.isfinite(config.zeta) and config.zeta >= 0):
-        raise UserInputError(f"optimizer.zeta={config.zeta} must be a finite number >= 0")
     windows = Windows.build(T, window.size, window.stride)
     if window.consensus == "auto":
         raise UserInputError(
