@@ -62,7 +62,11 @@ BAR = 0.99  # the collision-free rate an update must reach (issue 7)
 
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Run the demo; returns the summary metrics (written to metrics.json)."""
-    from torch_demoopt.config.schema import check_choices, check_known_keys
+    from torch_demoopt.config.schema import (
+        check_choices,
+        check_group_choices,
+        check_known_keys,
+    )
     from torch_demoopt.io import atomic_path, write_json
     from torch_demoopt.promp.pipeline import check_goal_ids, trajectory_gaussian
     from torch_demoopt.tasks.online import OnlineOptimizer, moving_obstacle_scenes
@@ -71,6 +75,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
 
     torch.set_num_threads(threads())
     check_known_keys(cfg)
+    check_group_choices(HydraConfig.get().runtime.choices)
     conf = OmegaConf.to_object(cfg)
     check_choices(conf)
     if conf.task.name != "pick_place" or conf.space != "task" or conf.method != "reps":

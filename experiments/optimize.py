@@ -80,13 +80,18 @@ log = logging.getLogger(__name__)
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Run one job; returns the metrics. Writes the outputs listed in the module docstring."""
 
-    from torch_demoopt.config.schema import check_choices, check_known_keys
+    from torch_demoopt.config.schema import (
+        check_choices,
+        check_group_choices,
+        check_known_keys,
+    )
     from torch_demoopt.metrics import compute_metrics, obstacle_cost
     from torch_demoopt.tasks import TASKS
     from torch_demoopt.tracking import TensorBoardLogger
 
     torch.set_num_threads(threads())
     check_known_keys(cfg)
+    check_group_choices(HydraConfig.get().runtime.choices)
     conf = OmegaConf.to_object(cfg)  # schema dataclasses: what the library takes
     config_dict = OmegaConf.to_container(cfg, resolve=True)
     check_choices(conf)

@@ -7,7 +7,12 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from torch_demoopt.config import register_configs
-from torch_demoopt.config.schema import check_choices, check_known_keys, short_dirname
+from torch_demoopt.config.schema import (
+    check_choices,
+    check_group_choices,
+    check_known_keys,
+    short_dirname,
+)
 from torch_demoopt.errors import UserInputError
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
@@ -97,3 +102,11 @@ def test_sweep_folder_names_stay_short_and_distinct():
     assert len(a) == len(b) == 200 and a != b and a.startswith("scene.obstacles=[")
     assert len(short_dirname("x=" + "é" * 300).encode()) <= 200  # bytes, not characters
     assert short_dirname("scene.path=/data/scan.ply") == "scene.path=_data_scan.ply"
+
+
+def test_a_group_may_not_select_its_schema_node():
+    check_group_choices({"task": "letter", "scene": "pick_place_d", "hydra/launcher": "basic"})
+    with pytest.raises(UserInputError, match=r"task=base_task is the schema .* task=letter"):
+        check_group_choices({"task": "base_task"})
+    with pytest.raises(UserInputError, match="scene=base_scene"):
+        check_group_choices({"task": "letter", "scene": "base_scene"})

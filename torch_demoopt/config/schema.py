@@ -74,7 +74,8 @@ class TaskConfig:
     points: T, time steps after time normalisation.
     regularization: how Sigma_D is made invertible (see distributions/fit.py).
 
-    pick_place only (ignored by the letter task):
+    pick_place only (ignored by the letter task; an empty list of `start`, `boxes` or
+    `demo_boxes` means the task's default, as the schema is shared with the letter task):
     start: (3,) grasp point of the wrist above the ball [m].
     boxes: (B, 3) drop points above the boxes 1..B [m]; box i is boxes[i - 1]. The
         ProMP stage conditions on these (promp.condition_on).
@@ -360,6 +361,18 @@ _GROUPS = {
 }
 
 
+_PRESET_EXAMPLES = {
+    "task": "task=letter or task=pick_place",
+    "scene": "scene=pick_place_d",
+    "optimizer": "optimizer=default",
+    "window": "window=default",
+    "merge": "merge=default",
+    "logger": "logger=default",
+    "promp": "promp=default",
+    "robot": "robot=none or robot=kuka_iiwa14",
+}
+
+
 def check_choices(cfg: Config) -> None:
     """Check the string switches of a composed config: ``method``, ``space``, ``robot.name``
     and their combinations; resolve ``window.consensus=auto`` (in place).
@@ -431,6 +444,22 @@ def check_known_keys(cfg: DictConfig, prefix: str = "") -> None:
         child = cfg._get_node(key)
         if isinstance(child, DictConfig) and not child._is_missing() and not child._is_none():
             check_known_keys(child, f"{path}.")
+
+
+def check_group_choices(choices: dict) -> None:
+    """No config group may select its schema node (``task=base_task``): Hydra lists the
+    ``base_<group>`` schemas among a group's options, but they are no presets (an empty
+    scene, a task without demonstrations).
+
+    Args:
+        choices: group -> selected option (``HydraConfig.get().runtime.choices``).
+    """
+    for group, name in choices.items():
+        if group in _GROUPS and name == f"base_{group}":
+            raise UserInputError(
+                f"{group}={name} is the schema of the {group} group, not a preset; choose "
+                f"one of the files in conf/{group}/ (e.g. {_PRESET_EXAMPLES[group]})."
+            )
 
 
 def short_dirname(name: str, limit: int = 200) -> str:
