@@ -377,8 +377,9 @@ def check_choices(cfg: Config) -> None:
     """Check the string switches of a composed config: ``method``, ``space``, ``robot.name``
     and their combinations; resolve ``window.consensus=auto`` (in place).
 
-    ``auto`` (the configs' default) is ``global`` in joint space and ``average`` in task
-    space, as measured (benchmarks/consensus.md, benchmarks/joint_space.md). In joint space
+    ``auto`` (the configs' default) is ``global`` in joint space (with coupled windows:
+    independent ones have no consensus step) and ``average`` in task space, as measured
+    (benchmarks/consensus.md, benchmarks/joint_space.md). In joint space
     the global step meets the whole-arm bars in every run (KUKA settings B-D, 5 seeds each;
     the 2-link arm on 10 of the 10 letters at seed 0) where averaging meets them in 4 of
     15, with 3-20x lower KL to the demos. In task space it still misses two bars that
