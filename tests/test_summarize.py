@@ -124,6 +124,17 @@ def test_collect_runs_rows_columns_and_values(fake_sweep):
     assert swept_keys([dict(r) for r in rows]) == ["optimizer.B", "window.size"]
 
 
+def test_a_failed_job_is_skipped_with_its_message(fake_sweep):
+    job = make_job(fake_sweep, "3_optimizer.B=2.0,window.size=41", JOBS[0][1], None)
+    (job / "error.txt").write_text("2 error: optimizer.samples=60 must exceed the window\n")
+    with pytest.warns(UserWarning) as record:
+        runs = collect_runs(fake_sweep)
+    text = " ".join(str(w.message) for w in record)
+    assert "skipped 2 incomplete" in text
+    assert "3_optimizer.B=2.0,window.size=41 (failed: error: optimizer.samples=60" in text
+    assert [r["job"] for r in runs] == [j[0] for j in JOBS]
+
+
 def test_write_csv_round_trip(fake_sweep, tmp_path):
     rows = collect_quietly(fake_sweep)
     path = write_csv(rows, tmp_path / "out" / "summary.csv")

@@ -25,6 +25,7 @@ from hydra.experimental.callback import Callback
 from omegaconf.errors import OmegaConfBaseException
 
 from torch_demoopt.errors import UserInputError
+from torch_demoopt.sweeps import ERROR_FILE  # a failed sweep job's "<exit code> <message>"
 
 __all__ = [
     "ERROR_FILE",
@@ -36,7 +37,6 @@ __all__ = [
     "threads",
 ]
 
-ERROR_FILE = "error.txt"  # a failed sweep job's folder: "<exit code> <message>"
 
 NUMERICAL_ERRORS = (ArithmeticError, torch.linalg.LinAlgError)
 USER_ERRORS = (UserInputError, OSError, OmegaConfBaseException)

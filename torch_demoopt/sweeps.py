@@ -62,6 +62,7 @@ DEFAULT_METRICS = ("collision_free_rate", "kl_to_demos", "variance_ratio_far")
 
 OVERRIDES = Path(".hydra") / "overrides.yaml"
 METRICS = "metrics.json"
+ERROR_FILE = "error.txt"  # a failed job's "<exit code> <message>" (cli.run_guarded)
 _NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
 
 
@@ -162,6 +163,10 @@ def collect_runs(sweep_dir: str | os.PathLike) -> list[dict]:
     for job in jobs:
         name = _name(job, root)
         missing = [p for p in (OVERRIDES.as_posix(), METRICS) if not (job / p).is_file()]
+        if (job / ERROR_FILE).is_file():  # the job failed; the sweep went on (cli.run_guarded)
+            why = (job / ERROR_FILE).read_text(errors="replace").strip().split(" ", 1)[-1]
+            incomplete.append(f"{name} (failed: {why})")
+            continue
         if missing:
             incomplete.append(f"{name} (no {' and no '.join(missing)})")
             continue
