@@ -40,7 +40,8 @@ def _label(names: Sequence[str] | None, k: int) -> str:
 def _check_points(points: object) -> int:
     if isinstance(points, bool) or not isinstance(points, int) or points < 2:
         raise UserInputError(
-            f"points must be an integer >= 2 (number of time steps T), got {points!r}."
+            f"points (task.points) must be an integer >= 2 (number of time steps T), got "
+            f"{points!r}."
         )
     return points
 
