@@ -96,7 +96,6 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             "(a synthetic depth camera scans that scene)."
         )
     conf.online.validate()
-    conf.warm_start.validate()
     conf.promp.validate()
     problem = build_pick_place_problem(conf)
     goal_ids = check_goal_ids(conf.promp.condition_on, problem.goals.shape[0])
