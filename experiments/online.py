@@ -181,13 +181,13 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             )
         write_json(run_dir / "online.json", rows)
         if conf.logger.figures:
-            from torch_demoopt.viz import save_figures
+            from torch_demoopt.viz import render_figures, save_images
             from torch_demoopt.viz.animation import save_gif
             from torch_demoopt.viz.online import animate_online, plot_online
 
-            fig = plot_online(rows, conf.online.budget, BAR)
-            tb.log_figure("figures/online", fig)
-            save_figures(run_dir, {"online": fig})
+            images = render_figures({"online": plot_online(rows, conf.online.budget, BAR)})
+            tb.log_image("figures/online", images["online"])
+            save_images(run_dir, images)
             anim = animate_online(frames, problem.demos.positions, static, eps)
             save_gif(anim, run_dir / "online.gif", fps=conf.online.rate)
         tb.log_hparams(OmegaConf.to_container(cfg, resolve=True), _scalars(metrics))

@@ -203,11 +203,12 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
 
 def _write_figures(run_dir: Path, tb, figs: dict) -> None:
     """PNG files in the run dir and the same figures in TensorBoard."""
-    from torch_demoopt.viz import save_figures
+    from torch_demoopt.viz import render_figures, save_images
 
-    for name, fig in figs.items():
-        tb.log_figure(f"figures/{name}", fig)
-    save_figures(run_dir, figs)
+    images = render_figures(figs)  # each figure drawn once, for both
+    for name, rgba in images.items():
+        tb.log_image(f"figures/{name}", rgba)
+    save_images(run_dir, images)
 
 
 def _write_results(run_dir: Path, tb, result, config_dict, metrics, extra, stage) -> None:

@@ -18,7 +18,9 @@ from torch_demoopt.viz import (
     plot_demos,
     plot_dofs,
     plot_samples,
+    render_figures,
     save_figures,
+    save_images,
 )
 
 T = 10
@@ -63,6 +65,30 @@ def test_figures_are_figures_and_save_as_png(tmp_path, D):  # noqa: N803
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(f"{n}.png" for n in FIGURE_NAMES)
     for p in paths.values():
         assert p.read_bytes()[:8] == PNG_MAGIC
+
+
+def test_a_figure_is_drawn_once_into_the_png_and_the_tensorboard_image(tmp_path):
+    from matplotlib.image import imread
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    demos, _ = problem(2)
+    fig = plot_demos(demos)
+    width, height = fig.get_size_inches()
+    images = render_figures({"demos": fig}, dpi=50)
+    rgba = images["demos"]
+    assert rgba.dtype.name == "uint8" and rgba.shape == (round(height * 50), round(width * 50), 4)
+    assert fig.dpi == 100  # the figure's own dpi is left as it was
+    assert rgba[..., :3].min() < 128  # something dark was drawn on the white page
+    path = save_images(tmp_path, images)["demos"]
+    back = imread(path)  # floats in [0, 1]
+    assert back.shape == rgba.shape
+    assert (abs(back * 255 - rgba) <= 1).all()  # the file holds exactly these pixels
+    with TensorBoardLogger(tmp_path / "tb", enabled=True) as log:
+        log.log_image("figures/demos", rgba)
+    acc = EventAccumulator(str(tmp_path / "tb"), size_guidance={"images": 0})
+    acc.Reload()
+    (event,) = acc.Images("figures/demos")
+    assert (event.width, event.height) == (rgba.shape[1], rgba.shape[0])
 
 
 def test_obstacles_and_safety_margin_are_drawn():

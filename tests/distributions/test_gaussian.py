@@ -11,7 +11,11 @@ from torch_demoopt.distributions.fit import (
     fit_trajectory_gaussian,
     uncorrelated_start,
 )
-from torch_demoopt.distributions.gaussian import TrajectoryGaussian, weighted_moments
+from torch_demoopt.distributions.gaussian import (
+    TrajectoryGaussian,
+    kl_divergence,
+    weighted_moments,
+)
 from torch_demoopt.distributions.linalg import (
     masked_inverse,
     masked_log_prob,
@@ -46,6 +50,26 @@ def test_kl_closed_form_matches_torch_and_properties():
     assert_close(p.kl(q), ref, rtol=1e-10, atol=1e-10)
     assert_close(p.kl(p), torch.zeros((), dtype=torch.float64), atol=1e-10, rtol=0)
     assert float(p.kl(q)) > 0
+
+
+def test_kl_broadcasts_a_batch_against_one_gaussian_and_refuses_mismatched_batches():
+    ps = [random_gaussian(seed=s) for s in range(3)]
+    q = random_gaussian(seed=7)
+    mu0 = torch.stack([p.flat_mean for p in ps])  # (3, M)
+    chol0 = torch.stack([torch.linalg.cholesky(p.covariance) for p in ps])  # (3, M, M)
+    chol_q = torch.linalg.cholesky(q.covariance)  # (M, M): broadcast over the batch
+    kl = kl_divergence(mu0, chol0, q.flat_mean, chol_q)
+    assert kl.shape == (3,)
+    assert_close(kl, torch.stack([p.kl(q) for p in ps]), rtol=1e-10, atol=1e-10)
+    # and the other way round: one Gaussian against a batch
+    assert_close(
+        kl_divergence(q.flat_mean, chol_q, mu0, chol0),
+        torch.stack([q.kl(p) for p in ps]),
+        rtol=1e-10,
+        atol=1e-10,
+    )
+    with pytest.raises(ValueError, match="do not broadcast"):
+        kl_divergence(mu0, chol0, mu0[:2], chol0[:2])
 
 
 def test_sampling_moments_and_generator_determinism():

@@ -165,7 +165,7 @@ def kl_divergence(mu0: Tensor, chol0: Tensor, mu1: Tensor, chol1: Tensor) -> Ten
         (...) nats.
     """
     m = mu0.shape[-1]
-    chol1 = chol1.expand(*torch.broadcast_shapes(chol0.shape, chol1.shape))
+    chol1 = chol1.expand(*_broadcast_shape(chol0.shape, chol1.shape))
     chol0 = chol0.expand_as(chol1)
     a = torch.linalg.solve_triangular(chol1, chol0, upper=False)  # L1^-1 L0
     trace = a.square().sum((-2, -1))
@@ -177,6 +177,16 @@ def kl_divergence(mu0: Tensor, chol0: Tensor, mu1: Tensor, chol1: Tensor) -> Ten
         - torch.log(chol0.diagonal(dim1=-2, dim2=-1)).sum(-1)
     )
     return 0.5 * (trace + maha - m + logdet)
+
+
+def _broadcast_shape(a: tuple[int, ...], b: tuple[int, ...]) -> tuple[int, ...]:
+    """The broadcast of two shapes. `torch.broadcast_shapes` would do, but its first call
+    imports sympy (0.3 s, paid by every process's first KL) and each call costs ~12 us."""
+    n = max(len(a), len(b))
+    a, b = (1,) * (n - len(a)) + tuple(a), (1,) * (n - len(b)) + tuple(b)
+    if any(x != y and 1 not in (x, y) for x, y in zip(a, b, strict=True)):
+        raise ValueError(f"shapes {a} and {b} do not broadcast")
+    return tuple(y if x == 1 else x for x, y in zip(a, b, strict=True))
 
 
 def weighted_moments(x: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:

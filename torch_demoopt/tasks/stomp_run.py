@@ -314,15 +314,16 @@ def run_stomp(conf, problem, run_dir: str | os.PathLike, config_dict: Mapping) -
             log.warning(w)
 
         if conf.logger.figures:
-            from torch_demoopt.viz import save_figures
+            from torch_demoopt.viz import render_figures, save_images
 
             figs = {
                 "trajectory": plot_stomp_trajectory(problem.demos, result, problem.scene),
                 "curves": plot_stomp_curves(result.history),
             }
-            for name, fig in figs.items():
-                tb.log_figure(f"figures/{name}", fig)
-            save_figures(run_dir, figs)
+            images = render_figures(figs)
+            for name, rgba in images.items():
+                tb.log_image(f"figures/{name}", rgba)
+            save_images(run_dir, images)
         tb.log_hparams(config_dict, metrics)
         tb.flush()
 

@@ -77,6 +77,12 @@ class TensorBoardLogger:
             return
         self.writer.add_figure(tag, figure, global_step=step, close=False)
 
+    def log_image(self, tag: str, rgba, step: int | None = None) -> None:
+        """An (H, W, 4) uint8 image, e.g. from `viz.render_figures` (alpha dropped)."""
+        if not self.enabled:
+            return
+        self.writer.add_image(tag, rgba[..., :3], global_step=step, dataformats="HWC")
+
     def log_hparams(self, hparams: Mapping, metrics: Mapping) -> None:
         """Hparams (flattened) with the final metrics; numeric finite metrics only.
 

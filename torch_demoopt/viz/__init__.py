@@ -8,7 +8,9 @@ from torch_demoopt.viz.figures import (
     plot_demos,
     plot_dofs,
     plot_samples,
+    render_figures,
     save_figures,
+    save_images,
 )
 
 __all__ = [
@@ -19,5 +21,7 @@ __all__ = [
     "plot_demos",
     "plot_dofs",
     "plot_samples",
+    "render_figures",
     "save_figures",
+    "save_images",
 ]

@@ -27,9 +27,11 @@ import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
+import numpy as np
 import torch
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.image import imsave
 from matplotlib.patches import Circle, Rectangle
 from torch import Tensor
 
@@ -51,7 +53,9 @@ __all__ = [
     "plot_promp_dofs",
     "plot_samples",
     "plot_views",
+    "render_figures",
     "save_figures",
+    "save_images",
 ]
 
 FIGURE_NAMES = ("demos", "dofs", "samples", "curves")
@@ -551,18 +555,49 @@ def make_joint_promp_figures(
     }
 
 
-def save_figures(
-    run_dir: str | os.PathLike, figures: Mapping[str, Figure], dpi: int = 110
-) -> dict[str, Path]:
-    """Write each figure to ``<run_dir>/<name>.png`` atomically.
+def render_figures(figures: Mapping[str, Figure], dpi: int = 110) -> dict[str, np.ndarray]:
+    """Draw each figure once on its Agg canvas at `dpi`.
+
+    Returns:
+        name -> (H, W, 4) uint8 RGBA pixels. The PNG files and the TensorBoard images are
+        both made from these, so a figure is laid out and rasterised once, not twice
+        (constrained layout is most of a figure's cost: the default job's six figures took
+        about 2.5 s drawn twice).
+    """
+    out = {}
+    for name, fig in figures.items():
+        canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+        old_dpi = fig.dpi
+        fig.set_dpi(dpi)
+        try:
+            canvas.draw()
+            out[name] = np.array(canvas.buffer_rgba())  # a copy: the buffer is reused
+        finally:
+            fig.set_dpi(old_dpi)
+    return out
+
+
+def save_images(run_dir: str | os.PathLike, images: Mapping[str, np.ndarray]) -> dict[str, Path]:
+    """Write each (H, W, 4) uint8 image to ``<run_dir>/<name>.png`` atomically.
 
     Returns:
         name -> path written.
     """
     out = {}
-    for name, fig in figures.items():
+    for name, rgba in images.items():
         path = Path(run_dir) / f"{name}.png"
         with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=dpi)
+            imsave(tmp, rgba, format="png")
         out[name] = path
     return out
+
+
+def save_figures(
+    run_dir: str | os.PathLike, figures: Mapping[str, Figure], dpi: int = 110
+) -> dict[str, Path]:
+    """Write each figure to ``<run_dir>/<name>.png`` atomically (`render_figures`).
+
+    Returns:
+        name -> path written.
+    """
+    return save_images(run_dir, render_figures(figures, dpi))
