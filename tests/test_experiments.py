@@ -15,6 +15,7 @@ import json
 from pathlib import Path
 
 import cli_helpers
+import numpy as np
 import pytest
 import torch
 import yaml
@@ -325,3 +326,26 @@ def test_letter_task_reads_toy_sources():
     # the phase axis keeps (almost) no variance: the optimiser cannot move along time
     var = problem.demo_dist.variance  # (T, 2)
     assert float(var[:, 0].max()) < 1e-3 * float(var[:, 1].min())
+
+
+@pytest.mark.parametrize(
+    "positions,margin,why",
+    [
+        ("still", 0.25, "no demonstration moves"),  # every demo at one point
+        ("along_x", 0.0, "scene.grid_margin > 0"),  # flat in y, and no margin
+    ],
+)
+def test_letter_task_names_why_the_grid_has_no_box(tmp_path, positions, margin, why):
+    from torch_demoopt.tasks import build_letter_problem
+
+    t = np.linspace(0.0, 1.0, 30)[:, None]
+    x = np.zeros((30, 2)) + [1.0, 2.0] if positions == "still" else t * [10.0, 0.0]
+    path = tmp_path / f"{positions}.npz"
+    np.savez(path, a=x, b=x + 0.0, c=x + 0.0)
+    conf = Config()
+    conf.task.demos = str(path)
+    conf.scene.obstacles = []
+    conf.scene.grid_margin = margin
+    with pytest.raises(UserInputError, match="span nothing along") as err:
+        build_letter_problem(conf)
+    assert why in str(err.value) and f"{positions}.npz" in str(err.value)

@@ -134,6 +134,17 @@ def build_letter_problem(cfg) -> LetterProblem:
     lower, upper = scene.bounds_around(demos.positions, 0.0)
     margin = float(sc.grid_margin * (upper - lower).max())
     lower, upper = scene.bounds_around(demos.positions, margin)
+    flat = [axis for axis, lo, hi in zip("xyz", lower.tolist(), upper.tolist()) if not lo < hi]
+    if flat:  # else GridSDF refuses the box, without saying why it is empty
+        why = (
+            "no demonstration moves and no obstacle is given: check the file's columns"
+            if margin == 0 and sc.grid_margin > 0
+            else "set scene.grid_margin > 0"
+        )
+        raise UserInputError(
+            f"{demos.source}: the demonstrations and obstacles span nothing along "
+            f"{', '.join(flat)}, so the distance grid has no box ({why})."
+        )
     resolution = sc.grid_resolution
     if resolution is None:
         resolution = DEFAULT_GRID_RESOLUTION[demos.D]
