@@ -9,6 +9,7 @@ from torch.testing import assert_close
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian, kl_divergence
 from torch_demoopt.optim.reps import (
     DemoTarget,
+    _kl_guard,
     _sampled_fit,
     rb_update,
     reps_dual,
@@ -82,6 +83,20 @@ def test_step_respects_kl_bound(epsilon):
     assert torch.all(kl <= epsilon * (1 + 1e-5))
     assert_close(kl, info.kl_step)
     assert torch.all(torch.linalg.eigvalsh(cov) > 0)
+
+
+@pytest.mark.parametrize("where", ["mean", "covariance"])
+def test_kl_guard_refuses_a_non_finite_step_instead_of_looping(where):
+    # a NaN covariance never passes the bound, and the empty step 0 * NaN is still NaN: the
+    # guard used to halve forever
+    x, qm, qc, _, _ = _window_problem()
+    pm, pc = qm + 0.1, qc.clone()
+    if where == "mean":
+        pm[1, 0] = float("nan")
+    else:
+        pc[1, 0, 0] = float("nan")
+    with pytest.raises(FloatingPointError, match="KL guard"):
+        _kl_guard(qm, qc, torch.linalg.cholesky(qc), pm, pc, 0.5)
 
 
 def test_no_active_coordinates_gives_the_analytic_geometric_interpolation():

@@ -121,7 +121,8 @@ class WindowConfig:
 @dataclass
 class MergeConfig:
     """kind: "chain" (ours), "average" (eq. 3.25) or "blend" (seed pseudo code).
-    samples / mismatch: used by "blend"."""
+    samples / mismatch: used by "blend": samples per window, and the largest L1 mismatch of
+    a matched pair of overlapping pieces, in multiples of the mean mismatch, that blends."""
 
     kind: str = "chain"
     samples: int = 1000
@@ -220,8 +221,9 @@ def validate(
         raise UserInputError(f"merge.samples={merge.samples} must be >= 2")
     if merge.kind == "blend" and not (math.isfinite(merge.mismatch) and merge.mismatch > 0):
         raise UserInputError(
-            f"merge.mismatch={merge.mismatch} must be a finite number > 0 (the largest "
-            "Mahalanobis distance between overlapping pieces that still blend; default 3)"
+            f"merge.mismatch={merge.mismatch} must be a finite number > 0 (a matched pair "
+            "of overlapping pieces is blended while its L1 mismatch is at most this many "
+            "times the mean mismatch; default 3)"
         )
     return windows
 

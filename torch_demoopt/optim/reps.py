@@ -414,6 +414,9 @@ def _kl_guard(
     log|S_p|]: q's factors are computed once, p's Cholesky factor is the positive
     definiteness test the loop needs anyway (fewer operations than `kl_divergence`).
     """
+    if not bool(torch.isfinite(p_cov).all() & torch.isfinite(p_mean).all()):
+        # a NaN step would never satisfy the bound, and even the empty step 0 * NaN is NaN
+        raise FloatingPointError("the REPS step to be bounded (KL guard) is not finite")
     if prec_q is None:
         prec_q = symmetrize(torch.cholesky_inverse(chol_q))
     m = q_mean.shape[-1]

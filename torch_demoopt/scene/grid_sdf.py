@@ -17,9 +17,14 @@ Outside the grid box the field is extended as
 
 i.e. the value at the nearest point of the box plus the Euclidean distance to the box. It is
 continuous across the box faces, keeps growing away from the box, and is finite for every
-finite query. It is exact when all obstacles lie inside the grid (then the nearest obstacle
-point is reached through the box) up to the interpolation error; obstacles are assumed to
-lie inside the grid.
+finite query. Obstacles are assumed to lie inside the grid. Then, with c = clamp(p) and
+delta = ||p - c||, the true distance lies in [max(delta, d(c) - delta), d(c) + delta]: the
+extension is its upper end, exact when the nearest obstacle point is straight through the
+face (along its normal) and otherwise overstating the clearance by at most 2 delta. A query
+more than the safety radius outside the box is never penalised, rightly (it is at least
+delta from every obstacle); one just outside can be penalised too little. The task builders
+size the grid around the demonstrations and the obstacles with a margin (`scene.grid_margin`,
+`scene.grid_padding`) so that samples stay inside it.
 """
 
 from __future__ import annotations

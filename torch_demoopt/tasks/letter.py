@@ -134,7 +134,8 @@ def build_letter_problem(cfg) -> LetterProblem:
     lower, upper = scene.bounds_around(demos.positions, 0.0)
     margin = float(sc.grid_margin * (upper - lower).max())
     lower, upper = scene.bounds_around(demos.positions, margin)
-    flat = [axis for axis, lo, hi in zip("xyz", lower.tolist(), upper.tolist()) if not lo < hi]
+    bounds = zip("xyz"[: demos.D], lower.tolist(), upper.tolist(), strict=True)
+    flat = [axis for axis, lo, hi in bounds if not lo < hi]
     if flat:  # else GridSDF refuses the box, without saying why it is empty
         why = (
             "no demonstration moves and no obstacle is given: check the file's columns"
