@@ -3,14 +3,17 @@ PY      ?= python3
 VENV    ?= .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
+# e.g. https://download.pytorch.org/whl/cpu; empty: pip's own configuration
+TORCH_INDEX ?=
 
 .PHONY: run test venv bench clean-venv
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	# torch first, pinned to the local CPU wheel, so nothing pulls a CUDA build
-	$(BIN)/python -m pip install --quiet torch==2.13.0
+	# torch first, pinned, so nothing pulls a CUDA build: on this project's machines pip
+	# finds the CPU wheel on local disk; elsewhere set TORCH_INDEX (README, Quick start)
+	$(BIN)/python -m pip install --quiet torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	$(BIN)/python -m pip install --quiet -e ".[lasa,test,launchers]"
 	touch $(STAMP)
 

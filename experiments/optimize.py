@@ -111,15 +111,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         )
     problem = TASKS[conf.task.name](conf)
     if conf.method == "stomp":
-        try:
-            from torch_demoopt.tasks.stomp_run import run_stomp
-        except ModuleNotFoundError as e:
-            if e.name != "torch_demoopt.tasks.stomp_run":
-                raise
-            raise UserInputError(
-                "method=stomp needs torch_demoopt/tasks/stomp_run.py, which this installation "
-                "does not have yet; use method=reps."
-            ) from None
+        from torch_demoopt.tasks.stomp_run import run_stomp
+
         return run_stomp(conf, problem, run_dir, config_dict)
     setup = None
     if conf.robot.name != "none":

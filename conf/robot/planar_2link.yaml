@@ -19,9 +19,10 @@ l2: 100.0              # [mm]
 # IK'd arm collides, against 12.5% (steps 9-18) with "up", and the joint-space run could
 # not get the links off the obstacle (whole-arm collision-free 0.02). Measured on the 10
 # standard letter scenes (benchmarks/joint_space.py, global consensus, seed 0), whole-arm
-# collision-free >= 0.99: down 6/10 (JShape 0.020), up 8/10 (JShape 1.000; seeds 1, 2:
-# 6/10 and 7/10, JShape 0.997 / 0.981). The remaining misses (0.97-0.99) come from the
-# consensus dynamics, not the branch (helper report, issue 4).
+# collision-free >= 0.99: down 6/10 (JShape 0.020), up 8/10 (JShape 1.000), measured
+# before the global consensus got its one-step margin (docs/design-notes.md, "The planar
+# letter arm in joint space"); with it, up reaches 10/10 at seed 0
+# (benchmarks/joint_space.md).
 elbow: up
 base: null             # null: [70, -85] [mm]; or [x, y] [mm]
 base_rpy: null         # null: [1.5708] (+90 deg); or [yaw] [rad]

@@ -1,6 +1,6 @@
 """Coupling the windows: one weighting and one way around per obstacle encounter.
 
-Holes of the seed this fills (NOTES-method.md, facts 1-2, 7):
+Holes of the seed this fills (docs/design-notes.md, facts 1-2 and 7):
 
 * **Windows disagree.** Windows that each weight the samples by their *own* reward (the
   sum over their own steps) fit their own means at the steps they share with their

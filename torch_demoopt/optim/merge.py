@@ -75,7 +75,14 @@ def _scatter_vec(vecs: Tensor, idx: Tensor, M: int) -> Tensor:  # noqa: N803
 def chain_merge(
     mean: Tensor, cov: Tensor, windows: Windows, D: int
 ) -> tuple[TrajectoryGaussian, MergeInfo]:  # noqa: N803
-    """Gauss-Markov chain of the windows (see module docstring)."""
+    """Gauss-Markov chain of the windows (see module docstring).
+
+    Args:
+        mean: (W, S*D) window means, cov: (W, S*D, S*D) window covariances (time-major);
+        windows: their layout; D: degrees of freedom.
+    Returns:
+        the merged Gaussian, mean (T, D), covariance (T*D, T*D), and a `MergeInfo`.
+    """
     M = windows.T * D  # noqa: N806
     idx = _flat_index(windows, D)
     seen = windows.seen_before().to(mean.device).repeat_interleave(D, dim=-1)  # (W, S*D)
@@ -94,7 +101,14 @@ def chain_merge(
 def average_merge(
     mean: Tensor, cov: Tensor, windows: Windows, D: int
 ) -> tuple[TrajectoryGaussian, MergeInfo]:  # noqa: N803
-    """Seed eq. 3.25, repaired to the nearest positive definite matrix where needed."""
+    """Seed eq. 3.25, repaired to the nearest positive definite matrix where needed.
+
+    Args:
+        mean: (W, S*D) window means, cov: (W, S*D, S*D) window covariances (time-major);
+        windows: their layout; D: degrees of freedom.
+    Returns:
+        the merged Gaussian, mean (T, D), covariance (T*D, T*D), and a `MergeInfo`.
+    """
     M = windows.T * D  # noqa: N806
     idx = _flat_index(windows, D)
     ones_v = torch.ones_like(mean)
@@ -119,7 +133,16 @@ def blend_merge(
     generator: torch.Generator | None = None,
     mismatch: float = 3.0,
 ) -> tuple[TrajectoryGaussian, MergeInfo]:
-    """Sample, match and blend (seed pseudo code of section 3.1.2), then ML fit."""
+    """Sample, match and blend (seed pseudo code of section 3.1.2), then ML fit.
+
+    Args:
+        mean: (W, S*D), cov: (W, S*D, S*D) the windows (time-major); windows, D: as above;
+        samples: per window; generator: their randomness; mismatch: a matched pair of
+            overlapping pieces blends while its L1 mismatch is at most this many times the
+            mean mismatch of the overlap (the others are dropped).
+    Returns:
+        the merged Gaussian, mean (T, D), covariance (T*D, T*D), and a `MergeInfo`.
+    """
     S = windows.size  # noqa: N806
     local = TrajectoryGaussian.from_flat(mean, cov, D)
     tau = local.sample(samples, generator)  # (W, n, S, D)

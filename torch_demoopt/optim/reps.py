@@ -19,7 +19,7 @@ What this module adds to the seed, and why (each a hole the seed leaves open):
 * **Rao-Blackwellised update.** The seed fits the new Gaussian by weighted ML from the
   weights (3.21-3.22). With few demos the density ratio d/q over a 20-80 dimensional window
   is extremely uneven, the effective sample size collapses, and the fit loses the variance
-  of the demos even where no obstacle is near (NOTES-method.md, facts 3 and 7). But the
+  of the demos even where no obstacle is near (docs/design-notes.md, facts 3 and 7). But the
   d- and q-part of the solution is a Gaussian in closed form: g_a ∝ d^a q^(1-a) (precisions
   and precision-weighted means interpolate). The reward only depends on the *active*
   coordinates A (the time steps where some sample is penalised: the hinge of eq. 3.2 is

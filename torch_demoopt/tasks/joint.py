@@ -49,8 +49,9 @@ joint-space optimisation keeps the hand on its goals):
 
 - **End-effector goal term** (``robot.goal_weight``, ``goal_threshold``, ``goal_steps``):
   the joint-space reward gets `costs.robot_obstacle.EndEffectorGoalReward` on the
-  task-space demo distribution's marginals at the first and last step (the grasp and the
-  drop), a hinge beyond ``goal_threshold`` Mahalanobis std. The KL to the joint-space
+  task-space demo distribution's marginals at the steps ``goal_steps`` (the KUKA's config:
+  the last step, the drop; at the grasp as well it collapsed D's start variance), a hinge
+  beyond ``goal_threshold`` Mahalanobis std. The KL to the joint-space
   demos does not see the hand: on setting D the cheapest way for the arm around the box
   turned A1 by 0.4 rad and left the flange 0.34 m from the demos' end, outside their box
   line. A hinge (a penalty only outside the demos' goal region, as eq. 3.2 is one only
