@@ -6,6 +6,11 @@ Tags follow ``<group>/<metric>`` (``reward/mean``, ``kl/demos``, ``reps/eta``,
 with ``run_name="."`` into the same directory, so one run directory (one sweep job) is one
 TensorBoard run.
 
+Figures: `log_figure` takes a matplotlib Figure (``add_figure``); the entry points instead
+draw each figure once (`viz.render_figures`) and give the same pixels to the PNG file and
+to `log_image`, because ``add_figure`` draws the figure again (measured on the default job:
+about 0.5 s of the 3 s its six figures took).
+
 The `SummaryWriter` is created on the first write, so a run that fails before logging
 anything leaves no empty events file behind; ``enabled=False`` turns every call into a
 no-op.

@@ -561,8 +561,8 @@ def render_figures(figures: Mapping[str, Figure], dpi: int = 110) -> dict[str, n
     Returns:
         name -> (H, W, 4) uint8 RGBA pixels. The PNG files and the TensorBoard images are
         both made from these, so a figure is laid out and rasterised once, not twice
-        (constrained layout is most of a figure's cost: the default job's six figures took
-        about 2.5 s drawn twice).
+        (constrained layout is most of a figure's cost; drawing the default job's six
+        figures once instead of twice saves about 0.5 s of their 3 s).
     """
     out = {}
     for name, fig in figures.items():
