@@ -225,6 +225,7 @@ def _fields(conf, problem, scenes, static):
         fill=conf.scene.fill,
         truncation=conf.online.truncation,
         dtype=dtype,
+        device=problem.demo_dist.mean.device,  # the field where the rollouts are
     )
     field.check_safety_radius(conf.scene.safety_radius)
 

@@ -497,8 +497,15 @@ def _warm_started(conf, demo_dist, reward_fn, generator, callback, project):
     warm = conf.warm_start
     before = stored.get("window_rewards")
     demos_prev = prev.demos.to(dtype=demo_dist.mean.dtype, device=demo_dist.mean.device)
-    same_demos = torch.allclose(demos_prev.mean, demo_dist.mean) and torch.allclose(
-        demos_prev.covariance, demo_dist.covariance
+    # the same demos fitted in float32 differ from a float64 fit by ~1e-4 relative
+    both64 = prev.demos.mean.dtype == demo_dist.mean.dtype == torch.float64
+    rtol = 1e-5 if both64 else 1e-3
+    same_demos = all(
+        torch.allclose(a, b, rtol=rtol, atol=rtol * float(b.abs().max()))
+        for a, b in [
+            (demos_prev.mean, demo_dist.mean),
+            (demos_prev.covariance, demo_dist.covariance),
+        ]
     )
     if before is None or not same_demos:
         log.warning(

@@ -105,6 +105,17 @@ def test_windows_a_move_does_not_reach_are_reused_exactly(demos, converged):
     assert not torch.equal(out.windows.mean[reopt], prev.mean[reopt])
 
 
+def test_window_rewards_see_the_same_samples_in_float32_as_in_float64(demos, converged):
+    # a float64 result continued by a float32 run (or on another device) must compare the
+    # two scenes on the same rollouts, or every window looks changed
+    res, reward, _ = converged
+    w = Windows.build(T, WINDOW.size, WINDOW.stride)
+    r64 = window_rewards(res.final, reward, w, seed=3)
+    r32 = window_rewards(res.final.to(torch.float32), reward, w, seed=3)
+    torch.testing.assert_close(r32.double(), r64, rtol=1e-4, atol=1e-4)
+    assert not bool(changed_windows(r64, r32.double()).any())
+
+
 def test_changed_windows_thresholds():
     before = torch.tensor([0.0, -1.0, -10.0, 0.0], dtype=DT)
     after = torch.tensor([0.0, -1.0, -10.5, -0.001], dtype=DT)

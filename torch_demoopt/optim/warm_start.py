@@ -97,16 +97,18 @@ def window_rewards(
         reward_fn: (N, T, D) -> (N, T) per-step rewards.
         windows: the window layout (T must match).
         samples: N.
-        seed: seed of the CPU generator the samples are drawn with (same seed, same
-            distribution: the same samples, so two rewards are compared without noise).
+        seed: seed of the CPU generator the samples are drawn with, in float64 and then
+            cast to `dist`'s dtype and device (same seed, same distribution: the same
+            samples, so two rewards are compared without noise, also when the two runs
+            differ in dtype or device).
         project: optional map of the samples onto the feasible set (as in `optimize`).
     Returns:
         (W,) expected reward over each window's steps.
     """
     if windows.T != dist.T:
         raise UserInputError(f"the windows cover T={windows.T} steps, the distribution {dist.T}")
-    gen = torch.Generator(device=dist.mean.device).manual_seed(int(seed))
-    x = dist.sample(samples, gen)  # (N, T, D)
+    gen = torch.Generator().manual_seed(int(seed))
+    x = dist.to(torch.float64, "cpu").sample(samples, gen).to(dist.mean)  # (N, T, D)
     if project is not None:
         x = project(x)
     r = reward_fn(x)  # (N, T)

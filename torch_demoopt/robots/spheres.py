@@ -513,13 +513,13 @@ class RobotSpheres:
                 ],
                 dtype=torch.bool,
             )
+        lo, hi = self.robot.limits  # on the robot's device
         if q_ref is None:
-            lo, hi = self.robot.limits
             lo, hi = lo.to(torch.float64), hi.to(torch.float64)
             finite = torch.isfinite(lo) & torch.isfinite(hi)
             q_ref = torch.where(finite, (lo + hi) / 2, torch.zeros_like(lo))
-        q_ref = torch.as_tensor(q_ref, dtype=torch.float64)
-        c = self.centers(q_ref)  # (P, dim)
+        q_ref = torch.as_tensor(q_ref, dtype=torch.float64, device=lo.device)
+        c = self.centers(q_ref).cpu()  # (P, dim), beside the radii and pair indices
         d = (c[ii] - c[jj]).norm(dim=-1) - self.radii[ii] - self.radii[jj]
         keep &= d > 0
         return torch.stack([ii[keep], jj[keep]], dim=-1)
