@@ -22,10 +22,17 @@ arm, and forward-kinematics throughput.
 Single-threaded torch. Run from the repository root:
 ``.venv/bin/python benchmarks/joint_space.py`` (about 2 minutes). Writes
 benchmarks/joint_space.json and benchmarks/joint_space.md.
+
+``--planar-seeds`` runs only the seed spread of the 2-link letter arm instead: the 10 shapes
+in joint space with the default consensus (``global``), as in the shapes table here, for
+``seed`` = 0-4 (the config seed: the optimiser's generator k and the metric samples' k + 1;
+the demos' IK comes out the same for every seed), and writes benchmarks/planar_seeds.md and
+benchmarks/planar_seeds.json (about 4 minutes: 50 runs of ~4.5 s).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import statistics
 import sys
@@ -146,22 +153,156 @@ def _median_seconds(fn, repeat: int = 7) -> float:
     return statistics.median(times)
 
 
+def _letter_joint_overrides(shape: str) -> list[str]:
+    """The 2-link arm in joint space on a shape's standard letter scene (circle r = 3 mm on
+    the demo mean at t = 15)."""
+    from evaluate_letters import letter_scene
+
+    c = letter_scene(shape)["center"].tolist()
+    obstacle = f"scene.obstacles=[{{kind: circle, center: [{c[0]:.4f}, {c[1]:.4f}], radius: 3}}]"
+    return ["task=letter", f"task.shape={shape}", "robot=planar_2link", "space=joint", obstacle]
+
+
 def letter_shapes_joint() -> dict:
     """The 2-link arm on the 10 LASA shapes of the standard letter scene, joint space, both
     window consensus kinds: shape -> consensus -> metrics."""
-    from evaluate_letters import SHAPES, letter_scene
+    from evaluate_letters import SHAPES
 
     out = {}
     for shape in SHAPES:
-        c = letter_scene(shape)["center"].tolist()
-        obstacle = (
-            f"scene.obstacles=[{{kind: circle, center: [{c[0]:.4f}, {c[1]:.4f}], radius: 3}}]"
-        )
-        base = ["task=letter", f"task.shape={shape}", "robot=planar_2link", "space=joint", obstacle]
+        base = _letter_joint_overrides(shape)
         out[shape] = {
             kind: _run_joint([*base, f"window.consensus={kind}"]) for kind in ("global", "average")
         }
     return out
+
+
+def letter_seeds_joint() -> dict:
+    """The same 10 shapes with the joint-space default consensus (global) for every seed in
+    SEEDS: shape -> list over the seeds of the metrics."""
+    from evaluate_letters import SHAPES
+
+    out = {}
+    for shape in SHAPES:
+        base = [*_letter_joint_overrides(shape), "window.consensus=global"]
+        out[shape] = []
+        for k in SEEDS:
+            t0 = time.perf_counter()
+            r = _run_joint([*base, f"seed={k}"])
+            r["seed"], r["run_seconds"] = k, time.perf_counter() - t0
+            out[shape].append(r)
+            print(
+                f"{shape} seed {k}: whole-arm c.-f. {r['collision_free_rate']:.3f} "
+                f"({r['status']}, {r['run_seconds']:.1f} s)",
+                flush=True,
+            )
+    return out
+
+
+def planar_seeds_main() -> None:
+    """``--planar-seeds``: the seed spread of the 2-link letter arm -> planar_seeds.md/.json."""
+    start = source_fingerprint()  # after the imports: the code that runs
+    t0 = time.perf_counter()
+    runs = letter_seeds_joint()
+    total = time.perf_counter() - t0
+    source = source_fingerprint()
+    same = all(start.get(k) == source.get(k) for k in ("sources_sha256", "git_head"))
+    changed = (
+        []
+        if same
+        else [
+            f"**The library changed during the run**: at the start sources_sha256 "
+            f"{start['sources_sha256']}, git HEAD {start.get('git_head')}, dirty "
+            f"{start.get('dirty_library_files')}; the numbers are from the start's code.",
+            "",
+        ]
+    )
+    keep = (
+        "seed",
+        "collision_free_rate",
+        "safety_free_rate",
+        "ee_collision_free_rate",
+        "joint_limit_rate",
+        "kl_to_demos",
+        "status",
+        "iterations",
+        "optimize_seconds",
+        "run_seconds",
+    )
+    counts = [
+        sum(runs[shape][i]["collision_free_rate"] >= 0.99 for shape in runs)
+        for i in range(len(SEEDS))
+    ]
+    res = {
+        "seeds": list(SEEDS),
+        "consensus": "global",
+        "bar": 0.99,
+        "shapes_at_bar_per_seed": dict(zip(SEEDS, counts, strict=True)),
+        "runs": {shape: [{k: r.get(k) for k in keep} for r in rs] for shape, rs in runs.items()},
+        "overrides": {shape: rs[0]["overrides"] for shape, rs in runs.items()},
+        "total_seconds": total,
+        "machine": machine_info(),
+        "source": source,
+        **({} if same else {"source_at_start": start}),
+    }
+    (HERE / "planar_seeds.json").write_text(json.dumps(res, indent=1) + "\n")
+
+    def cell(r: dict, key: str, fmt: str = "{:.3f}") -> str:
+        mark = "" if r["status"] in ("max_iterations", "converged") else f" ({r['status']})"
+        return _f(r[key], fmt) + mark
+
+    seed_heads = " | ".join(f"seed {k}" for k in SEEDS)
+    sep = "|---|" + "---|" * len(SEEDS)
+    md = [
+        f"# Planar 2-link arm, 10 LASA shapes, joint space: seeds {SEEDS[0]}-{SEEDS[-1]}",
+        "",
+        "Written by `benchmarks/joint_space.py --planar-seeds` (single-threaded torch). The "
+        "setup of the shapes table in `joint_space.md`: each shape's standard letter scene "
+        "(circle r = 3 mm on the demo mean at t = 15, safety radius 1 mm), `robot=planar_2link "
+        "space=joint`, the arm's standard base, default config with `window.consensus=global` "
+        "(the joint-space default, `auto`); `seed=k` seeds the optimiser (generator k) and the "
+        "1000 metric samples (generator k + 1); the demos' IK is the same for every seed. "
+        "Seed 0 is the `global` column of `joint_space.md`. A run whose status is not "
+        "`max_iterations`/`converged` is marked with it (`infeasible`: not one penalty-free "
+        "rollout in the last iterations).",
+        "",
+        "## Shapes at whole-arm collision-free >= 0.99",
+        "",
+        "| | " + seed_heads + " |",
+        sep,
+        "| shapes (of 10) | " + " | ".join(str(c) for c in counts) + " |",
+        "",
+        *[
+            line
+            for title, key, fmt in (
+                ("Whole-arm collision-free rate", "collision_free_rate", "{:.3f}"),
+                ("End-effector collision-free rate", "ee_collision_free_rate", "{:.3f}"),
+                ("Joint-limit rate", "joint_limit_rate", "{:.3f}"),
+                ("KL to demos [nats]", "kl_to_demos", "{:.0f}"),
+            )
+            for line in (
+                f"## {title}",
+                "",
+                "| shape | " + seed_heads + " |",
+                sep,
+                *[
+                    f"| {shape} | " + " | ".join(cell(r, key, fmt) for r in rs) + " |"
+                    for shape, rs in runs.items()
+                ],
+                "",
+            )
+        ],
+        f"{len(SEEDS) * len(runs)} runs in {total:.0f} s (optimise "
+        f"{sum(r['optimize_seconds'] for rs in runs.values() for r in rs):.0f} s of it).",
+        "",
+        *changed,
+        "```",
+        json.dumps({**machine_info(), **source}, indent=1),
+        "```",
+        "",
+    ]
+    (HERE / "planar_seeds.md").write_text("\n".join(md))
+    print("\n".join(md))
 
 
 def fk_throughput() -> dict:
@@ -213,7 +354,17 @@ def _f(v, fmt="{:.3f}") -> str:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "--planar-seeds",
+        action="store_true",
+        help="only the 2-link letter arm over seeds 0-4 -> planar_seeds.md/.json",
+    )
+    args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.planar_seeds:
+        planar_seeds_main()
+        return
     kuka, kuka_task = {}, {}
     for s in "abcd":
         base = ["task=pick_place", f"scene=pick_place_{s}", "robot=kuka_iiwa14"]

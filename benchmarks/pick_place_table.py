@@ -17,12 +17,19 @@ Judged (issue 3): optimised collision_free_rate >= 0.99; every conditioned ProMP
 collision_free_rate >= 0.95 and goal_error <= 0.01 m; setting A reproduces the demos
 (small kl_to_demos). Nothing is tuned per setting.
 
-Run: ``.venv/bin/python benchmarks/pick_place_table.py`` from the repo root (about a
-minute). Writes benchmarks/pick_place.md and benchmarks/pick_place.json; prints the tables.
+Run: ``.venv/bin/python benchmarks/pick_place_table.py`` from the repo root (about 20 s).
+Writes benchmarks/pick_place.md and benchmarks/pick_place.json; prints the checks.
+
+``--consensus global`` (or ``average``) runs the same table with ``window.consensus`` set
+instead of the default ``auto`` (which is ``average`` in task space) and writes
+benchmarks/pick_place_<kind>.md and .json; the default files stay the default config. The
+default table is run again in the same process and set beside it (collision-free rates,
+KL, jerk), so both columns come from the same library code (about 40 s).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
@@ -74,13 +81,15 @@ def scan(setting: str) -> Path:
     return save_point_cloud(CLOUDS / f"pick_place_{setting}.ply", pts)
 
 
-def run(setting: str, source: str) -> tuple[dict, list[dict]]:
-    overrides = [f"scene=pick_place_{setting}", f"promp.condition_on={BOXES}"]
+def run(setting: str, source: str, extra: tuple[str, ...] = ()) -> tuple[dict, list[dict]]:
+    """One setting from one scene source; ``extra``: further overrides (the consensus)."""
+    overrides = [f"scene=pick_place_{setting}", f"promp.condition_on={BOXES}", *extra]
     if source == "point_cloud":
         overrides = [
             "scene=from_point_cloud",
             f"scene.path={scan(setting)}",
             f"promp.condition_on={BOXES}",
+            *extra,
         ]
     conf = compose(overrides)
     truth = Scene.from_config(
@@ -112,6 +121,7 @@ def run(setting: str, source: str) -> tuple[dict, list[dict]]:
     opt = {
         "setting": setting.upper(),
         "source": source,
+        "consensus": conf.window.consensus,
         "scene_build_s": build,
         "collision_free": m["collision_free_rate"],
         "safety_free": m["safety_free_rate"],
@@ -158,6 +168,7 @@ def run(setting: str, source: str) -> tuple[dict, list[dict]]:
             {
                 "setting": setting.upper(),
                 "source": source,
+                "consensus": conf.window.consensus,
                 "box": box,
                 "demonstrated": box in conf.task.demo_boxes,
                 "collision_free": c["collision_free_rate"],
@@ -197,19 +208,50 @@ def verdict(opt: list[dict], cond: list[dict]) -> list[str]:
     return out
 
 
-def main() -> None:
-    torch.set_num_threads(1)
+def table(extra: tuple[str, ...] = ()) -> tuple[list[dict], list[dict]]:
+    """All settings x both scene sources: (optimised rows, conditioned rows)."""
     opt_rows, cond_rows = [], []
     for source in ("primitives", "point_cloud"):
         for s in SETTINGS:
-            o, c = run(s, source)
+            o, c = run(s, source, extra)
             opt_rows.append(o)
             cond_rows += c
             print(
-                f"{source} {s.upper()}: cf={o['collision_free']:.3f} kl={o['kl_to_demos']:.1f} "
-                f"({o['seconds']:.2f} s)",
+                f"{o['consensus']} {source} {s.upper()}: cf={o['collision_free']:.3f} "
+                f"kl={o['kl_to_demos']:.1f} ({o['seconds']:.2f} s)",
                 flush=True,
             )
+    return opt_rows, cond_rows
+
+
+def side_by_side(rows: list[dict], ref: list[dict], keys: tuple[str, ...], kind: str) -> list:
+    """rows of the chosen consensus with the default's values of ``keys`` beside them."""
+    ident = ("setting", "source", "box")
+    out = []
+    for r, d in zip(rows, ref, strict=True):
+        assert all(r.get(k) == d.get(k) for k in ident)
+        row = {k: r[k] for k in ident if k in r}
+        for k in keys:
+            row[f"{kind}_{k}"] = r[k]
+            row[f"default_{k}"] = d[k]
+        out.append(row)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "--consensus",
+        choices=("auto", "average", "global"),
+        default="auto",
+        help="window.consensus for every run (auto: the default config, pick_place.md)",
+    )
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    kind = args.consensus
+    extra = () if kind == "auto" else (f"window.consensus={kind}",)
+    opt_rows, cond_rows = table(extra)
+    ref_opt, ref_cond = table() if extra else (None, None)
     opt_cols = [
         ("setting", "setting"),
         ("source", "scene from"),
@@ -239,10 +281,15 @@ def main() -> None:
         ("end_std", "end std [m]"),
     ]
     checks = verdict(opt_rows, cond_rows)
+    title, config, name = "(default config)", "Default config", "pick_place"
+    if extra:
+        title = f"(`window.consensus={kind}`, otherwise the default config)"
+        config = f"`window.consensus={kind}` (`--consensus {kind}`), otherwise the default config"
+        name = f"pick_place_{kind}"
     md = [
-        "# Pick-and-place, settings A-D x boxes 1-5 (default config)",
+        f"# Pick-and-place, settings A-D x boxes 1-5 {title}",
         "",
-        "Written by `benchmarks/pick_place_table.py`. Default config (task pick_place, window "
+        f"Written by `benchmarks/pick_place_table.py`. {config} (task pick_place, window "
         "3/15, optimizer and merge defaults, promp defaults), seed 0; ProMP conditioned on each "
         "box. `scene from point_cloud`: the scene read from a synthetic depth-camera scan of the "
         "same setting (default camera, seed 0). `c.-f. (true geometry)`: collision-free rate of "
@@ -262,6 +309,54 @@ def main() -> None:
         "",
         markdown_table(cond_rows, cond_cols),
         "",
+    ]
+    extra_json = {}
+    if extra:
+        ref_checks = verdict(ref_opt, ref_cond)
+        opt_keys = ("collision_free", "collision_free_truth", "kl_to_demos", "jerk_ratio")
+        cond_keys = ("collision_free", "collision_free_truth")
+        opt_cmp = side_by_side(opt_rows, ref_opt, opt_keys, kind)
+        cond_cmp = side_by_side(cond_rows, ref_cond, cond_keys, kind)
+        default_kind = ref_opt[0]["consensus"]
+        heads = {
+            "collision_free": "collision-free",
+            "collision_free_truth": "c.-f. (true geometry)",
+            "kl_to_demos": "KL to demos",
+            "jerk_ratio": "jerk ratio",
+        }
+
+        def cmp_cols(keys, ident):
+            cols = [(k, k) for k in ident]
+            for k in keys:
+                cols += [
+                    (f"{kind}_{k}", f"{kind}: {heads[k]}"),
+                    (f"default_{k}", f"default ({default_kind}): {heads[k]}"),
+                ]
+            return cols
+
+        md += [
+            f"## Beside the default config (`auto` = `{default_kind}`)",
+            "",
+            "The default table run again in the same process (the same library code; "
+            "`pick_place.md` holds the default run of its own). Checks of the default: "
+            + "; ".join(c for c in ref_checks if c.startswith("conditioned")),
+            "",
+            "### Optimised distribution",
+            "",
+            markdown_table(opt_cmp, cmp_cols(opt_keys, ("setting", "source"))),
+            "",
+            "### Conditioned ProMPs",
+            "",
+            markdown_table(cond_cmp, cmp_cols(cond_keys, ("setting", "source", "box"))),
+            "",
+        ]
+        extra_json = {
+            "consensus": kind,
+            "default_optimised": ref_opt,
+            "default_conditioned": ref_cond,
+            "default_checks": ref_checks,
+        }
+    md += [
         "## Machine",
         "",
         "```",
@@ -269,13 +364,14 @@ def main() -> None:
         "```",
         "",
     ]
-    (HERE / "pick_place.md").write_text("\n".join(md))
-    (HERE / "pick_place.json").write_text(
+    (HERE / f"{name}.md").write_text("\n".join(md))
+    (HERE / f"{name}.json").write_text(
         json.dumps(
             {
                 "optimised": opt_rows,
                 "conditioned": cond_rows,
                 "checks": checks,
+                **extra_json,
                 "machine": machine_info(),
                 "source": source_fingerprint(),
             },

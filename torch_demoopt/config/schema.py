@@ -384,7 +384,8 @@ def check_choices(cfg: Config) -> None:
     the 2-link arm on 10 of the 10 letters at seed 0) where averaging meets them in 4 of
     15, with 3-20x lower KL to the demos. In task space it still misses two bars that
     averaging meets: collision-free 0.99 on heee (0.978; seeds 0-3: 0.978-0.991), and
-    the ProMP conditioned on box 5 of setting C from the depth-camera scene (0.936 < 0.95;
+    the ProMP conditioned on box 5 of setting C from the depth-camera scene (0.936 < 0.95,
+    benchmarks/pick_place_global.md;
     pick-and-place B-D are otherwise collision-free 1.000 with it).
 
     Raises:
