@@ -420,9 +420,10 @@ def main() -> None:
         "## KUKA iiwa 14, pick-and-place, joint space (all 20 spheres)",
         "",
         "| setting | demos whole-arm c.-f. | whole-arm c.-f. | safety-free | joint-limit rate |"
-        " EE c.-f. | EE max dev. mean [m] | EE end error [m] | box 4: EE goal error [m] |"
-        " box 4: whole-arm c.-f. | KL to demos | optimise [s] | <= 2 s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        " EE c.-f. | EE max dev. mean [m] | EE start error [m] | EE end error [m] |"
+        " box 4: EE goal error [m] | box 4: EE start error [m] | box 4: whole-arm c.-f. |"
+        " KL to demos | optimise [s] | <= 2 s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     checks = []
     for s, m in kuka.items():
@@ -432,8 +433,9 @@ def main() -> None:
             f"| {s.upper()} | {_f(m['demos_collision_free_rate'])} | "
             f"{_f(m['collision_free_rate'])} | {_f(m['safety_free_rate'])} | "
             f"{_f(m['joint_limit_rate'])} | {_f(m['ee_collision_free_rate'])} | "
-            f"{_f(m['ee_mean_max_deviation'])} | {_f(m['ee_end_error'])} | "
-            f"{_f(c.get('ee_goal_error'), '{:.2e}')} | {_f(c.get('collision_free_rate'))} | "
+            f"{_f(m['ee_mean_max_deviation'])} | {_f(m['ee_start_error'])} | "
+            f"{_f(m['ee_end_error'])} | {_f(c.get('ee_goal_error'), '{:.2e}')} | "
+            f"{_f(c.get('ee_start_error'))} | {_f(c.get('collision_free_rate'))} | "
             f"{_f(m['kl_to_demos'], '{:.1f}')} | {m['optimize_seconds']:.2f} | "
             f"{'yes' if ok_t else 'no'} |"
         )

@@ -379,9 +379,9 @@ def joint_promp_stage(conf, jt, result, metrics: dict, tb, device):
         1e3 * stage.condition_seconds,
         "; ".join(
             f"{k}: collision_free={m['collision_free_rate']}, "
-            f"ee_goal_error={m['ee_goal_error']:.2g} m"
+            f"ee_goal_error={m['ee_goal_error']:.2g} m, ee_start_error={m['ee_start_error']:.2g} m"
             for k, m in cond.items()
-            if m["ee_goal_error"] is not None
+            if m["ee_goal_error"] is not None and m["ee_start_error"] is not None
         ),
     )
     return stage

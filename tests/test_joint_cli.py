@@ -198,6 +198,18 @@ def test_kuka_joint_trajectories_reach_the_demos_by_pytorch_kinematics(kuka_run)
     torch.testing.assert_close(world, demos, atol=1e-5, rtol=0)
     world_mean = pk_flange(robot["mean_q_cut"]) @ T[:3, :3].T + T[:3, 3]
     torch.testing.assert_close(world_mean, robot["mean_ee_path"], atol=1e-5, rtol=0)
+    # where the motion starts and ends against the demos' mean, by pytorch-kinematics
+    m = read_metrics(kuka_run)
+    for key, t in (("ee_start_error", 0), ("ee_end_error", -1)):
+        assert abs(m[key] - float((world_mean[t] - demos[:, t].mean(0)).norm())) < 1e-5, key
+    # the conditioned ProMP's start, from its saved weights
+    from torch_demoopt.promp.promp import ProMP
+
+    cond = ProMP.from_state_dict(raw["extra"]["promp"]["conditioned"]["box_4"])
+    q0 = cond.marginals(torch.zeros(1, dtype=F64))[0].clamp(lo, hi)  # (1, 7) [rad]
+    start = pk_flange(q0)[0] @ T[:3, :3].T + T[:3, 3]
+    want = float((start - demos[:, 0].mean(0)).norm())
+    assert abs(m["conditioned"]["box_4"]["ee_start_error"] - want) < 1e-5
 
 
 # ------------------------------------------------------------------ task space + IK, URDF

@@ -58,15 +58,18 @@ of q are cut at the joint limits where the robot is evaluated, as they would be 
   effector of the mean configuration against the demos' mean path),
   ``ee_variance_ratio_far`` (sample variance of the end effector over d_x's variance, near
   = the task-space rule), ``ee_jerk_ratio``, ``ee_end_error`` ||ee(mu_q(T-1)) - mu_dx(T-1)||
-  [world units].
+  and ``ee_start_error`` ||ee(mu_q(0)) - mu_dx(0)|| [world units] (whether the motion still
+  starts where the demonstrations do, e.g. at the grasp: the whole-arm reward can move the
+  start when the demos' own start posture collides).
 - the optimisation entries and ``warnings`` as above.
 
 Conditioned in joint space (`joint_conditioned_metrics`, `JOINT_CONDITIONED_KEYS`): the
 joint-space ProMP conditioned on its end effector reaching goal g at z_g
 (`tasks.joint.condition_on_end_effector`): whole-arm ``collision_free_rate`` /
 ``safety_free_rate``, ``joint_limit_rate``, ``ee_goal_error`` = ||ee(mean of p_g at z_g) -
-g|| [world units], ``kl_to_demos`` (against the demos' joint ProMP conditioned the same
-way), ``end_std`` [rad].
+g|| [world units], ``ee_start_error`` = ||ee(mean of p_g at 0) - mean of the demos' start||
+[world units], ``kl_to_demos`` (against the demos' joint ProMP conditioned the same way),
+``end_std`` [rad].
 
 Task space with a robot (`task_ik_metrics`, keys `TASK_IK_KEYS`, added to the task-space
 keys): the optimised distribution's mean and ``robot.ik_samples`` samples mapped to joints
@@ -147,6 +150,7 @@ JOINT_METRIC_KEYS = (
     "ee_variance_ratio_far",
     "ee_jerk_ratio",
     "ee_end_error",
+    "ee_start_error",
     "optimize_seconds",
     "iterations",
     "converged",
@@ -160,6 +164,7 @@ JOINT_CONDITIONED_KEYS = (
     "safety_free_rate",
     "joint_limit_rate",
     "ee_goal_error",
+    "ee_start_error",
     "kl_to_demos",
     "end_std",
 )
@@ -489,6 +494,7 @@ def joint_metrics(
         else:
             out["ee_jerk_ratio"] = None
         out["ee_end_error"] = (ee_mean[-1] - task_demos.mean[-1]).norm()
+        out["ee_start_error"] = (ee_mean[0] - task_demos.mean[0]).norm()
 
     for key in JOINT_METRIC_KEYS[: JOINT_METRIC_KEYS.index("optimize_seconds")]:
         out[key] = finite_or_none(key, out[key], warns)
@@ -531,10 +537,12 @@ def joint_conditioned_metrics(
         p = trajectory_gaussian(conditioned, T)
         q_raw = p.sample(n_samples, generator)  # (n, T, D) [rad]
         q = clip_to_limits(q_raw, lo, hi)
-        z = torch.tensor([float(phase)], dtype=conditioned.dtype, device=conditioned.device)
-        mean_g, var_g = conditioned.marginals(z)  # (1, D) each
-        ee_g = base.to_world(end_effector_positions(problem.robot, clip_to_limits(mean_g, lo, hi)))
+        z = torch.tensor([0.0, float(phase)], dtype=conditioned.dtype, device=conditioned.device)
+        mean_z, var_z = conditioned.marginals(z)  # (2, D) each: the start and the goal phase
+        ee_z = base.to_world(end_effector_positions(problem.robot, clip_to_limits(mean_z, lo, hi)))
+        ee_g, var_g = ee_z[1:], var_z[1:]
         g = torch.as_tensor(goal, dtype=ee_g.dtype, device=ee_g.device)
+        start = problem.demos_task[:, 0].to(ee_z).mean(0)  # the demos' mean start
         out = {
             "collision_free_rate": robot_collision_free(q, spheres, sdf_base).double().mean(),
             "safety_free_rate": robot_collision_free(q, spheres, sdf_base, margin=eps)
@@ -542,6 +550,7 @@ def joint_conditioned_metrics(
             .mean(),
             "joint_limit_rate": joint_limit_rate(q_raw, lo, hi),
             "ee_goal_error": (ee_g[0] - g).norm(),
+            "ee_start_error": (ee_z[0] - start).norm(),
             "kl_to_demos": None if reference is None else p.kl(trajectory_gaussian(reference, T)),
             "end_std": var_g[0].sum().sqrt(),
         }

@@ -44,7 +44,10 @@ ik_samples: 100
 # drop, step -1). Without it the arm got around the obstacles of B and D by moving the
 # flange 0.15 / 0.34 m off the demos' end. Not at the grasp (step 0) by default: on D the
 # demos' grasp posture collides (forearm against the box) and the hinge there collapsed
-# the start variance onto the hinge's border (KL to d 1177 instead of 803).
+# the start variance onto the hinge's border (KL to d 1177 instead of 803; re-measured:
+# 935 instead of 788, and B's whole-arm collision-free 0.000 at seeds 1-2). The price: in
+# B and D the motion starts 0.21 / 0.15 m from the grasp (metrics.json ee_start_error;
+# README, "Joint space").
 goal_weight: 100.0
 goal_threshold: 3.0
 goal_steps: [-1]
