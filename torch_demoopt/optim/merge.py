@@ -32,7 +32,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from scipy.optimize import linear_sum_assignment
 from torch import Tensor
 
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
@@ -143,6 +142,8 @@ def blend_merge(
     Returns:
         the merged Gaussian, mean (T, D), covariance (T*D, T*D), and a `MergeInfo`.
     """
+    from scipy.optimize import linear_sum_assignment  # here: scipy.optimize takes 0.3 s to import
+
     S = windows.size  # noqa: N806
     local = TrajectoryGaussian.from_flat(mean, cov, D)
     tau = local.sample(samples, generator)  # (W, n, S, D)
