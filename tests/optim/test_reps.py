@@ -131,6 +131,39 @@ def test_no_active_coordinates_gives_the_analytic_geometric_interpolation():
     assert_close(mean2, torch.linalg.solve(prec, h), rtol=1e-6, atol=1e-6)
 
 
+def test_all_active_step_with_b_uses_the_weights_of_eq_323():
+    # f = R + B (log d - log q) from torch's own densities: every term of the log ratio counts
+    from torch.distributions import MultivariateNormal
+
+    x, qm, qc, dm, dc = _window_problem(N=300)
+    reward = -x[..., 0].square()
+    active = torch.ones(x.shape[0], x.shape[-1], dtype=torch.bool)
+    B = 1.0  # noqa: N806
+    target = DemoTarget.from_moments(dm, dc)
+    mean, _, info = reps_step(x, reward, active, qm, qc, target, B=B, epsilon=0.3, kl_guard=False)
+    log_d = MultivariateNormal(dm[:, None], dc[:, None]).log_prob(x)
+    log_q = MultivariateNormal(qm[:, None], qc[:, None]).log_prob(x)
+    w = torch.softmax((reward + B * (log_d - log_q)) / (B + info.eta)[:, None], -1)  # eq. 3.23
+    assert_close(mean, (w[..., None] * x).sum(1), rtol=1e-6, atol=1e-6)
+
+
+def test_kl_guard_shortens_by_moment_interpolation():
+    # p_t = (1 - t) q + t p in moments: the mean moves by t, the covariance mixes and gains
+    # the spread of the two means, t (1 - t) delta delta^T
+    x, qm, qc, dm, dc = _window_problem()
+    pm, pc = qm + 3.0, 0.5 * qc
+    mean, cov, kl, t = _kl_guard(qm, qc, torch.linalg.cholesky(qc), pm, pc, 0.5)
+    assert bool((t < 1).all()) and bool((t > 0).all())
+    tt = t[:, None, None]
+    delta = pm - qm
+    assert_close(mean, qm + t[:, None] * delta)
+    want = (1 - tt) * qc + tt * pc + tt * (1 - tt) * delta[:, :, None] * delta[:, None, :]
+    assert_close(cov, want)
+    ref = kl_divergence(mean, torch.linalg.cholesky(cov), qm, torch.linalg.cholesky(qc))
+    assert_close(kl, ref)
+    assert bool((kl <= 0.5 * (1 + 1e-6)).all())
+
+
 def test_all_active_reduces_to_shrunk_weighted_ml():
     x, qm, qc, dm, dc = _window_problem(N=300)
     reward = -x[..., 0].square()

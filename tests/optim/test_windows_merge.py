@@ -138,6 +138,44 @@ def test_blend_merge_reproduces_a_smooth_gaussian_statistically():
     assert torch.all(ratio > 0.4) and torch.all(ratio < 1.5)
 
 
+def test_blend_of_two_fixed_windows_is_the_linear_ramp_over_their_overlap():
+    # near-deterministic windows at 0 and at 1, overlapping on steps 2-3: the blend weights
+    # the second piece by 1/3 and 2/3 across the overlap (the pseudo code's linear ramp)
+    w = Windows.build(6, 4, stride=2)
+    mean = torch.stack([torch.zeros(4, dtype=DT), torch.ones(4, dtype=DT)])
+    cov = 1e-10 * torch.eye(4, dtype=DT).expand(2, 4, 4)
+    merged, _ = blend_merge(mean, cov, w, 1, samples=50, generator=torch.Generator().manual_seed(0))
+    want = torch.tensor([0, 0, 1 / 3, 2 / 3, 1, 1], dtype=DT)
+    assert_close(merged.mean[:, 0], want, rtol=0, atol=1e-4)
+
+
+def test_blend_drops_matches_beyond_the_mismatch_bound():
+    w = Windows.build(6, 4, stride=2)
+    mean = torch.zeros(2, 4, dtype=DT)
+    cov = torch.eye(4, dtype=DT).expand(2, 4, 4)
+    kept = []
+    for mismatch in (1.5, 1e9):
+        g = torch.Generator().manual_seed(0)
+        _, info = blend_merge(mean, cov, w, 1, samples=400, generator=g, mismatch=mismatch)
+        kept.append(info.kept_fraction)
+    assert kept[0] < 1.0 and kept[1] == 1.0
+
+
+@pytest.mark.parametrize("T,S,stride", [(10, 4, 1), (10, 4, 3), (11, 4, 3), (9, 9, 1)])
+def test_window_gather_and_sums_equal_explicit_slices(T, S, stride):  # noqa: N803
+    w = Windows.build(T, S, stride)
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(5, T, 2, generator=g, dtype=DT)
+    r = torch.randn(5, T, generator=g, dtype=DT)
+    xs, sums = w.gather(x), w.sum_over_windows(r)
+    assert xs.shape == (w.W, 5, S, 2) and sums.shape == (w.W, 5)
+    for i, s in enumerate(w.starts.tolist()):
+        assert s + S <= T
+        assert torch.equal(xs[i], x[:, s : s + S])
+        assert_close(sums[i], r[:, s : s + S].sum(-1), rtol=1e-12, atol=1e-12)
+    assert int(w.starts[-1]) == T - S  # the last window ends at the last step
+
+
 def test_merge_dispatch_rejects_unknown_kind():
     w = Windows.build(4, 2)
     with pytest.raises(UserInputError):
