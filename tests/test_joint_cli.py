@@ -145,6 +145,21 @@ def test_planar_result_maps_back_through_closed_form_fk(letter_run):
     torch.testing.assert_close(
         demo_tip @ want_T[:2, :2].T + want_T[:2, 2], demos, atol=1e-9, rtol=0
     )
+    # metrics.json against independent computations from the saved distributions
+    from torch.distributions import MultivariateNormal, kl_divergence
+
+    m = read_metrics(letter_run)
+
+    def mvn(d):
+        return MultivariateNormal(d["mean"].reshape(-1), d["covariance"])
+
+    kl = float(kl_divergence(mvn(raw["final"]), mvn(raw["demos"])))  # KL(final || d)
+    assert abs(m["kl_to_demos"] - kl) <= 1e-6 * max(1.0, kl)
+    q_mean = robot["final_joint"]["mean"]  # (T, 2) [rad], not cut at the limits
+    dev = (q_mean - qd.mean(0)).norm(dim=-1).amax()  # the Euclidean norm over the joints
+    assert abs(m["mean_max_deviation"] - float(dev)) < 1e-9
+    end = (robot["mean_ee_path"][-1] - demos[:, -1].mean(0)).norm()
+    assert abs(m["ee_end_error"] - float(end)) < 1e-9
 
 
 # ------------------------------------------------------------------ KUKA, joint space

@@ -40,7 +40,7 @@ def make_problem():
     demo_var[:, 1] = 0.5
     final_mean = demo_mean.clone()
     final_mean[2, 1] = 0.0  # moved 2.5 away from the wall at t = 2
-    final_mean[5, 0] += 1.0  # and 1 along x at t = 5: max deviation is 2.5
+    final_mean[5] += 2.0  # and (2, 2) at t = 5: the max deviation is |(2, 2)| = 2.83 > 2.5
     final_var = demo_var * 4.0  # near the obstacle: ratio 4
     final_var[7:, 0] = demo_var[7:, 0] * 0.25  # far steps (t >= 7 for S = 2): 0.25, 0.5
     final_var[7:, 1] = demo_var[7:, 1] * 0.5
@@ -129,7 +129,7 @@ def test_compute_metrics_definitions():
         MultivariateNormal(demos.flat_mean, demos.covariance),
     )
     assert_close(m["kl_to_demos_initial"], float(kl0), rtol=1e-10, atol=0)
-    assert_close(m["mean_max_deviation"], 2.5, rtol=1e-12, atol=0)
+    assert_close(m["mean_max_deviation"], 8.0**0.5, rtol=1e-12, atol=0)  # Euclidean, per step
     # near = {2} (demo mean 0.5 from the wall), S = 2: far = t > 6; ratios 0.25 and 0.5
     assert_close(m["variance_ratio_far"], 0.375, rtol=1e-12, atol=0)
     assert m["optimize_seconds"] == 1.25 and m["iterations"] == 7

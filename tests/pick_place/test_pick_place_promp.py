@@ -139,6 +139,19 @@ def test_conditioned_metrics_against_independent_values():
     x = trajectory_gaussian(cond, T).sample(400, torch.Generator().manual_seed(1))
     assert plane["collision_free_rate"] == float((x[..., 2] < 0.5).all(1).double().mean())
     assert plane["kl_to_demos"] is None
+    # against a different reference: KL(p_g || d_g), in that direction, by torch
+    from torch.distributions import MultivariateNormal, kl_divergence
+
+    ref = condition_on_goal(p, goal + 0.05, 0.05)  # another goal and noise: another covariance
+    two = conditioned_metrics(cond, ref, goal, lambda x: 0.5 - x[..., 2], 0.0, T)
+
+    def mvn(promp):
+        g = trajectory_gaussian(promp, T)
+        return MultivariateNormal(g.flat_mean, g.covariance)
+
+    want = float(kl_divergence(mvn(cond), mvn(ref)))
+    assert abs(two["kl_to_demos"] - want) <= 1e-6 * want
+    assert abs(want - float(kl_divergence(mvn(ref), mvn(cond)))) > 1e-3 * want  # not symmetric
 
 
 @pytest.mark.parametrize(
