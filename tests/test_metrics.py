@@ -11,6 +11,7 @@ from torch.distributions import MultivariateNormal, kl_divergence
 from torch.testing import assert_close
 
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
+from torch_demoopt.errors import UserInputError
 from torch_demoopt.metrics import (
     METRIC_KEYS,
     compute_metrics,
@@ -64,6 +65,8 @@ def test_far_steps_matches_a_loop():
     want = [all(abs(t - s) > 4 for s in (4, 5, 15)) for t in range(20)]
     assert got.tolist() == want
     assert far_steps(torch.zeros(5, dtype=torch.bool), 3).all()  # nothing near: all far
+    with pytest.raises(UserInputError, match="bool mask"):
+        far_steps(near.long(), 2)  # an int mask would index steps 0 and 1
 
 
 def test_mean_squared_jerk_matches_numpy():

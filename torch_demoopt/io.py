@@ -10,7 +10,8 @@ without this package installed::
      "windows": {"mean": (W, S, D), "covariance": (W, S*D, S*D)},
      "window_starts": (W,) int64,
      "history": {tag: (iterations,) float64},                  # TensorBoard tags
-     "status": "converged" | "max_iterations", "iterations": int, "seconds": float,
+     "status": "converged" | "max_iterations" | "infeasible" | "time_budget" | "unchanged",
+     "iterations": int, "seconds": float,
      "merge": {"kind": str, "repaired": bool, "kept_fraction": float},
      "eta": (W,) or None,
      "config": {...},  "metrics": {...},  "extra": {...}}

@@ -92,6 +92,7 @@ from torch_demoopt.costs.joint_limits import clip_to_limits, joint_limit_rate
 from torch_demoopt.costs.obstacle import collision_free
 from torch_demoopt.costs.robot_obstacle import robot_clearance, robot_collision_free
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
+from torch_demoopt.errors import UserInputError
 
 __all__ = [
     "CONDITIONED_KEYS",
@@ -188,6 +189,11 @@ def far_steps(near: Tensor, window_size: int) -> Tensor:
     Returns:
         (T,) bool; all True when no step is near.
     """
+    if near.dtype != torch.bool or near.dim() != 1:
+        raise UserInputError(
+            f"near must be a (T,) bool mask, got {near.dtype} of shape {tuple(near.shape)} "
+            "(an int mask would index steps instead of selecting them)"
+        )
     T = near.shape[0]  # noqa: N806
     t = torch.arange(T, device=near.device)
     s = t[near]

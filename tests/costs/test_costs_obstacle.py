@@ -134,3 +134,7 @@ def test_collision_free():
     assert collision_free(x, grid, margin=0.25).tolist() == [True, False, False, True]
     with pytest.raises(UserInputError, match="margin"):
         collision_free(x, sdf, margin=float("nan"))
+    # one (T, dim) path is not T one-point paths
+    with pytest.raises(UserInputError, match=r"pass x\[None\]"):
+        collision_free(x[1], sdf)
+    assert collision_free(x[1][None], sdf).tolist() == [False]

@@ -1,6 +1,7 @@
 """TrajectoryGaussian: sampling, log-density, KL (eq. 2.3), windows, fitting d."""
 
 import math
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -39,6 +40,19 @@ def test_log_prob_matches_torch_multivariate_normal():
         x.reshape(7, -1)
     )
     assert_close(p.log_prob(x), ref, rtol=1e-10, atol=1e-10)
+
+
+def test_log_prob_and_fit_name_a_wrong_layout():
+    p = random_gaussian(T=6, D=2)
+    x = p.sample(3, torch.Generator().manual_seed(0))  # (3, 6, 2)
+    with pytest.raises(UserInputError, match=r"\(\.\.\., N, 6, 2\)"):
+        p.log_prob(x.transpose(-1, -2))  # (3, 2, 6): same size, D first
+    with pytest.raises(UserInputError, match="pass its .positions"):
+        fit_trajectory_gaussian(SimpleNamespace(positions=x))
+    with pytest.raises(UserInputError, match="floating point"):
+        fit_trajectory_gaussian(torch.ones(3, 6, 2, dtype=torch.long))
+    with pytest.warns(UserWarning, match=r"transpose them to \(K, T, D\)"):
+        fit_trajectory_gaussian(x.transpose(-1, -2) + torch.randn(3, 2, 6, dtype=torch.float64))
 
 
 def test_kl_closed_form_matches_torch_and_properties():

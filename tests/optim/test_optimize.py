@@ -1,5 +1,7 @@
 """The optimisation loop on small problems with analytic rewards."""
 
+import warnings
+
 import pytest
 import torch
 
@@ -152,6 +154,52 @@ def test_bad_parameters_raise(demos_2d, config, window, merge):
         optimize(d, zero_reward, config, window, merge)
 
 
+@pytest.mark.parametrize(
+    "case,match",
+    [
+        ("demos_object", "demos must be a TrajectoryGaussian"),
+        ("dict_config", "config must be an OptimizerConfig"),
+        ("str_window", "window must be a WindowConfig"),
+        ("int_generator", "generator must be a torch.Generator"),
+        ("init_other_T", "init has mean"),
+        ("init_float32", "init is torch.float32"),
+        ("numpy_reward", "reward_fn must return a torch.Tensor"),
+        ("negative_budget", "time_budget"),
+    ],
+)
+def test_wrong_arguments_are_named_before_any_work(demos_2d, case, match):
+    from types import SimpleNamespace
+
+    d = fit_trajectory_gaussian(demos_2d)
+    args = {"demos": d, "reward_fn": zero_reward, "window": WindowConfig(size="5")}
+    if case == "demos_object":  # what load_lasa returns, not its fitted distribution
+        args["demos"] = SimpleNamespace(positions=demos_2d, T=d.T, D=d.D)
+    elif case == "dict_config":
+        args["config"] = {"samples": 40}
+    elif case == "str_window":
+        args["window"] = "5"
+    elif case == "int_generator":
+        args["generator"] = 0
+    elif case == "init_other_T":
+        args["init"] = fit_trajectory_gaussian(demos_2d[:, :-2])
+    elif case == "init_float32":
+        args["init"] = d.to(torch.float32)
+    elif case == "numpy_reward":
+        args["reward_fn"] = lambda x: zero_reward(x).numpy()
+    elif case == "negative_budget":
+        args["time_budget"] = -1.0
+    with pytest.raises(UserInputError, match=match):
+        optimize(**args)
+
+
+def test_a_result_prints_in_one_line(demos_2d):
+    d = fit_trajectory_gaussian(demos_2d)
+    res = optimize(d, zero_reward, OptimizerConfig(iterations=2, samples=40), WindowConfig("5"))
+    text = repr(res)
+    assert len(text) < 200 and "\n" not in text
+    assert f"iterations={res.iterations}" in text and "status=" in text
+
+
 def test_one_dimensional_demos_work():
     demos = smooth_1d(5, 15, torch.Generator().manual_seed(0))
     d = fit_trajectory_gaussian(demos.positions)
@@ -192,23 +240,26 @@ def test_project_hook_keeps_every_rollout_feasible(demos_2d):
 def test_an_unavoidable_obstacle_ends_infeasible(demos_2d):
     d = fit_trajectory_gaussian(demos_2d)
     # a huge circle over the whole workspace: no rollout can be free of it
-    res = optimize(
-        d,
-        circle_reward([5.0, 2.0], 100.0),
-        OptimizerConfig(iterations=5, samples=40),
-        WindowConfig(size="5"),
-        generator=torch.Generator().manual_seed(0),
-    )
+    with pytest.warns(UserWarning, match="every step of every rollout is penalised"):
+        res = optimize(
+            d,
+            circle_reward([5.0, 2.0], 100.0),
+            OptimizerConfig(iterations=5, samples=40),
+            WindowConfig(size="5"),
+            generator=torch.Generator().manual_seed(0),
+        )
     assert res.status == "infeasible"
     assert torch.all(res.history["reward/free_fraction"] == 0)
     assert torch.isfinite(res.final.covariance).all()
-    ok = optimize(
-        d,
-        zero_reward,
-        OptimizerConfig(iterations=5, samples=40),
-        WindowConfig(size="5"),
-        generator=torch.Generator().manual_seed(0),
-    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a reward that is zero somewhere: no warning
+        ok = optimize(
+            d,
+            zero_reward,
+            OptimizerConfig(iterations=5, samples=40),
+            WindowConfig(size="5"),
+            generator=torch.Generator().manual_seed(0),
+        )
     assert ok.status != "infeasible"
 
 
@@ -221,13 +272,14 @@ def test_an_infeasible_run_returns_the_best_distribution_found(demos_2d):
         calls[0] += 1
         return -float(calls[0]) * x.new_ones(x.shape[:-1])
 
-    res = optimize(
-        d,
-        worsening,
-        OptimizerConfig(iterations=6, samples=40),
-        WindowConfig(size="5"),
-        generator=torch.Generator().manual_seed(0),
-    )
+    with pytest.warns(UserWarning, match="penalised"):
+        res = optimize(
+            d,
+            worsening,
+            OptimizerConfig(iterations=6, samples=40),
+            WindowConfig(size="5"),
+            generator=torch.Generator().manual_seed(0),
+        )
     assert res.status == "infeasible"
     start = res.initial.windows(res.window_starts, 5)
     torch.testing.assert_close(res.windows.covariance, start.covariance)

@@ -160,7 +160,8 @@ def test_fit_few_demos_regularised():
     g = torch.Generator().manual_seed(2)
     y = torch.randn(1, 30, 3, generator=g, dtype=F64)
     basis = GaussianBasis(8)
-    p = ProMP.fit(y, basis, sigma_w_reg=1e-4)
+    with pytest.warns(UserWarning, match="one demonstration"):
+        p = ProMP.fit(y, basis, sigma_w_reg=1e-4)
     # one demo: zero spread, so the ridge is scaled by mean(mu_w^2)
     assert_close(p.sigma_w, 1e-4 * (p.mu_w**2).mean() * torch.eye(24, dtype=F64))
     p2 = ProMP.fit(y.expand(3, 30, 3) + torch.randn(3, 30, 3, generator=g, dtype=F64), basis)
@@ -526,11 +527,17 @@ def test_condition_validation():
         (dict(dofs=[0, 3], y_obs=torch.zeros(2, dtype=F64)), "out of range"),
         (dict(dofs=[1, 1], y_obs=torch.zeros(2, dtype=F64)), "without repeats"),
         (dict(dofs=[], y_obs=torch.zeros(0, dtype=F64)), "non-empty"),
+        (dict(z_obs=40.0), r"outside \[0, 1\].*z = t / \(T - 1\)"),  # a step, not a phase
+        (dict(z_obs=-0.1), r"outside \[0, 1\]"),
     ]
     for override, msg in cases:
         kw = dict(z_obs=0.5, y_obs=y, sigma_obs=1e-3) | override
         with pytest.raises(UserInputError, match=msg):
             p.condition(**kw)
+    with pytest.raises(UserInputError, match=r"outside \[0, 1\]"):
+        p.marginals(torch.tensor([2.0], dtype=F64))
+    p.condition(z_obs=1.0, y_obs=y, sigma_obs=1e-3)  # both ends are phases
+    p.condition(z_obs=0.0, y_obs=y, sigma_obs=1e-3)
     with pytest.raises(UserInputError, match="non-negative int"):
         p.sample(-1, linear_phase(5))
     with pytest.raises(UserInputError, match=r"dz_dt must be a float or have shape"):

@@ -1,4 +1,5 @@
 import math
+import warnings
 
 import pytest
 import torch
@@ -188,13 +189,25 @@ def test_dtype_device_and_batch_shapes():
 
 
 def test_padding_enlarges_bounds():
-    grid = GridSDF.from_primitives(PRIMS_2D, (-1.0, 0.0), (1.0, 1.0), (5, 3), padding=0.5)
+    with pytest.warns(UserWarning, match="extends beyond the grid"):  # PRIMS_2D stick out
+        grid = GridSDF.from_primitives(PRIMS_2D, (-1.0, 0.0), (1.0, 1.0), (5, 3), padding=0.5)
     torch.testing.assert_close(grid.lower, torch.tensor([-1.5, -0.5], **F64), rtol=0, atol=0)
     torch.testing.assert_close(grid.upper, torch.tensor([1.5, 1.5], **F64), rtol=0, atol=0)
     torch.testing.assert_close(grid.spacing, torch.tensor([0.75, 1.0], **F64), rtol=0, atol=1e-15)
-    grid = GridSDF.from_primitives(PRIMS_2D, (-1.0, 0.0), (1.0, 1.0), 4, padding=(0.0, 1.0))
+    with pytest.warns(UserWarning, match="extends beyond the grid"):
+        grid = GridSDF.from_primitives(PRIMS_2D, (-1.0, 0.0), (1.0, 1.0), 4, padding=(0.0, 1.0))
     torch.testing.assert_close(grid.lower, torch.tensor([-1.0, -1.0], **F64), rtol=0, atol=0)
     assert grid.values.shape == (4, 4)
+
+
+def test_an_obstacle_outside_the_grid_is_named_because_its_inside_reads_as_free():
+    far = Sphere((20.0, 0.0), 3.0)
+    with pytest.warns(UserWarning, match=r"obstacle 0 .* extends beyond the grid"):
+        grid = GridSDF.from_primitives([far], (-5.0, -5.0), (5.0, 5.0), 32)
+    assert float(grid(torch.tensor([[20.0, 0.0]], **F64))) > 0  # what the warning is about
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # inside the box: no warning
+        GridSDF.from_primitives([Sphere((0.0, 0.0), 3.0)], (-5.0, -5.0), (5.0, 5.0), 32)
 
 
 def test_empty_primitives_grid_is_far():

@@ -95,8 +95,11 @@ def collision_free(x: torch.Tensor, sdf: SDF, margin: float = 0.0) -> torch.Tens
     Returns:
         (N,) bool, True where d(x[n, t]) > margin for all t.
     """
-    if x.ndim < 2:
-        raise ValueError(f"x must be (N, T, dim), got shape {tuple(x.shape)}.")
+    if x.ndim < 3:
+        raise UserInputError(
+            f"x must be (N, T, dim) trajectories, got shape {tuple(x.shape)}; for one "
+            "trajectory pass x[None] (a (T, dim) path would be read as T one-point paths)."
+        )
     if (
         isinstance(margin, bool)
         or not isinstance(margin, numbers.Real)

@@ -23,6 +23,7 @@ its range (or 1 if it is constant), so zero-variance dimensions do not give a si
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import torch
@@ -98,6 +99,20 @@ def fit_trajectory_gaussian(
     """
     reg = regularization or Regularization()
     reg.validate()
+    if not isinstance(trajectories, torch.Tensor):
+        hint = (
+            " (a Demonstrations object: pass its .positions)"
+            if hasattr(trajectories, "positions")
+            else " (torch.as_tensor(...) turns an array into one)"
+        )
+        raise UserInputError(
+            f"trajectories must be a (K, T, D) torch.Tensor, got {type(trajectories).__name__}"
+            + hint
+        )
+    if not trajectories.is_floating_point():
+        raise UserInputError(
+            f"trajectories must be floating point (float64 or float32), got {trajectories.dtype}"
+        )
     if trajectories.dim() != 3 or trajectories.shape[0] < 2:
         raise UserInputError(
             f"need demonstrations of shape (K>=2, T, D), got {tuple(trajectories.shape)}"
@@ -105,6 +120,12 @@ def fit_trajectory_gaussian(
     if not torch.isfinite(trajectories).all():
         raise UserInputError("demonstrations contain NaN or inf values")
     K, T, D = trajectories.shape  # noqa: N806
+    if T < D:
+        warnings.warn(
+            f"demonstrations of T={T} steps and D={D} DoF: fewer steps than DoF; if they are "
+            f"laid out (K, D, T), transpose them to (K, T, D)",
+            stacklevel=2,
+        )
     flat = trajectories.reshape(K, T * D)
     mean = flat.mean(0)
     diff = flat - mean

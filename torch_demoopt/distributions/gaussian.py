@@ -102,6 +102,11 @@ class TrajectoryGaussian:
 
     def log_prob(self, x: Tensor) -> Tensor:
         """Log-density of trajectories x: (..., N, T, D) -> (..., N)."""
+        if tuple(x.shape[-2:]) != (self.T, self.D):
+            raise UserInputError(
+                f"x must be (..., N, {self.T}, {self.D}) trajectories of this distribution "
+                f"(T = {self.T} steps, D = {self.D} DoF), got shape {tuple(x.shape)}"
+            )
         m = self.T * self.D
         diff = x.reshape(*x.shape[:-2], m) - self.flat_mean[..., None, :]
         z = torch.linalg.solve_triangular(self.scale_tril, diff.mT, upper=False).mT

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -165,13 +166,20 @@ class OptimizationResult:
     def converged(self) -> bool:
         return self.status == "converged"
 
+    def __repr__(self) -> str:  # the dataclass one prints every tensor (tens of kB)
+        return (
+            f"OptimizationResult(status={self.status!r}, iterations={self.iterations}, "
+            f"seconds={self.seconds:.3f}, T={self.final.T}, D={self.final.D}, "
+            f"windows={self.windows.mean.shape[0]}x{self.windows.T}, merge={self.merge.kind!r})"
+        )
+
 
 def validate(
     config: OptimizerConfig, window: WindowConfig, merge: MergeConfig, T: int, D: int
 ) -> Windows:  # noqa: N803
     """Check every parameter against the problem; return the window layout."""
     if not (isinstance(config.B, (int, float)) and math.isfinite(config.B) and config.B >= 0):
-        raise UserInputError(f"optimizer.B={config.B} must be a finite number >= 0")
+        raise UserInputError(f"optimizer.B={config.B!r} must be a finite number >= 0")
     if not (math.isfinite(config.epsilon) and config.epsilon > 0):
         raise UserInputError(f"optimizer.epsilon={config.epsilon} must be > 0 (a KL bound in nats)")
     if config.iterations < 1:
@@ -247,7 +255,13 @@ def optimize(
 
     Args:
         demos: d, mean (T, D), covariance (T*D, T*D).
-        reward_fn: (N, T', D) trajectories -> (N, T') per-step rewards (<= 0 for costs).
+        reward_fn: (N, T', D) trajectories -> (N, T') per-step rewards, a torch.Tensor.
+            Pointwise in time (step t's reward depends on x[:, t] only). Zero where nothing
+            is violated and negative costs elsewhere, as the obstacle hinge of eq. 3.2:
+            r != 0 marks a penalised step (the active coordinates, the coupling, status
+            "infeasible"; a warning says so when no step is ever zero). It is called with
+            whole trajectories (T' = T) in coupled mode, also for (G, T, D) probes of the
+            coupling, and with (W*N, S, D) windows in independent mode.
         config, window, merge: parameters (defaults: the dataclass defaults).
         generator: randomness of the rollouts.
         init: starting policy; default: demo mean with diag(Sigma_D) + zeta (seed 3.1.3).
@@ -267,6 +281,9 @@ def optimize(
     config = config or OptimizerConfig()
     window = window or WindowConfig()
     merge = merge or MergeConfig()
+    _check_arguments(demos, config, window, merge, generator, init)
+    if time_budget is not None and not (math.isfinite(time_budget) and time_budget > 0):
+        raise UserInputError(f"time_budget={time_budget!r} must be a number of seconds > 0")
     T, D = demos.T, demos.D  # noqa: N806
     windows = validate(config, window, merge, T, D)
     W, S, N = windows.W, windows.size, config.samples  # noqa: N806
@@ -312,7 +329,7 @@ def optimize(
             active_t = (r != 0).any(0)  # (T,)
             active = active_t[steps]  # (W, S)
             xw = windows.gather(x).reshape(W, N, m)
-            total_reward = r.sum(-1).mean()
+            total_reward = r.sum(-1).mean().detach()
             couple = shared_weights(x, active_t, windows, q_global.mean, reward_fn)
         else:
             xw4 = q_w.sample(N, generator)  # (W, N, S, D)
@@ -326,7 +343,16 @@ def optimize(
             xw = xw4.reshape(W, N, m)
             x = xw4
             couple = None  # the seed's independent windows: nothing shared
-            total_reward = reward.mean(1).sum() * T / (W * S)  # window sums, rescaled
+            total_reward = (reward.mean(1).sum() * T / (W * S)).detach()  # window sums, rescaled
+        if it == 0 and bool((r != 0).all()):
+            warnings.warn(
+                "every step of every rollout is penalised (reward != 0) in the first "
+                "iteration: either the scene blocks the whole trajectory, or reward_fn is not "
+                "zero where nothing is violated; optimize reads r != 0 as a penalised step "
+                "(active coordinates, coupling, status 'infeasible'), so return 0 there and "
+                "negative costs elsewhere, as the obstacle reward of eq. 3.2 does",
+                stacklevel=2,
+            )
         active = active.repeat_interleave(D, dim=-1)  # (W, m)
         if float(total_reward) >= best_reward:  # the policy these rollouts came from
             best_reward, best_q_w = float(total_reward), q_w
@@ -455,6 +481,47 @@ def optimize(
     )
 
 
+def _check_arguments(demos, config, window, merge, generator, init) -> None:
+    """Types and shapes of `optimize`'s arguments, before anything is computed."""
+    for value, cls, name in (
+        (demos, TrajectoryGaussian, "demos"),
+        (config, OptimizerConfig, "config"),
+        (window, WindowConfig, "window"),
+        (merge, MergeConfig, "merge"),
+    ):
+        if not isinstance(value, cls):
+            hint = {
+                "demos": " (fit_trajectory_gaussian(demos.positions) makes one)",
+                "window": ' (e.g. WindowConfig(size="11"))',
+            }.get(name, "")
+            raise UserInputError(
+                f"{name} must be {_article(cls.__name__)} {cls.__name__}, got "
+                f"{type(value).__name__}{hint}"
+            )
+    if generator is not None and not isinstance(generator, torch.Generator):
+        raise UserInputError(
+            f"generator must be a torch.Generator (e.g. torch.Generator().manual_seed(0)), "
+            f"got {type(generator).__name__}"
+        )
+    if init is not None:
+        if not isinstance(init, TrajectoryGaussian):
+            raise UserInputError(f"init must be a TrajectoryGaussian, got {type(init).__name__}")
+        if (init.T, init.D) != (demos.T, demos.D) or init.mean.dim() != 2:
+            raise UserInputError(
+                f"init has mean {tuple(init.mean.shape)}; it must match the demos' "
+                f"({demos.T}, {demos.D}) (T steps, D DoF)"
+            )
+        if init.mean.dtype != demos.mean.dtype or init.mean.device != demos.mean.device:
+            raise UserInputError(
+                f"init is {init.mean.dtype} on {init.mean.device}, the demos "
+                f"{demos.mean.dtype} on {demos.mean.device}: convert one with .to(dtype, device)"
+            )
+
+
+def _article(word: str) -> str:
+    return "an" if word[0] in "AEIOU" else "a"
+
+
 def _check_window_vector(value: Tensor | None, W: int, what: str, kind) -> Tensor | None:  # noqa: N803
     if value is None:
         return None
@@ -529,6 +596,11 @@ def _unchanged_result(demos, q0, q_w, windows, eta, start_time) -> OptimizationR
 
 
 def _check_reward(r: Tensor, shape: tuple[int, int]) -> None:
+    if not isinstance(r, Tensor):
+        raise UserInputError(
+            f"reward_fn must return a torch.Tensor of per-step rewards {shape}, got "
+            f"{type(r).__name__}"
+        )
     if tuple(r.shape) != shape:
         raise ValueError(
             f"reward_fn must return per-step rewards of shape {shape}, got {tuple(r.shape)}"

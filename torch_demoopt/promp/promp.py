@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -57,7 +58,13 @@ import torch
 from torch import Tensor
 
 from torch_demoopt.errors import UserInputError
-from torch_demoopt.promp.basis import Basis, _check_phase, basis_from_state_dict, linear_phase
+from torch_demoopt.promp.basis import (
+    Basis,
+    VonMisesBasis,
+    _check_phase,
+    basis_from_state_dict,
+    linear_phase,
+)
 
 __all__ = ["ProMP", "fit_weights", "ridge_operator"]
 
@@ -395,7 +402,19 @@ class ProMP:
         z = _to_float_tensor(z, "z", where, like=self._mu_w)
         if z.ndim == 0:
             z = z.reshape(1)
-        return _check_phase(z, where)
+        z = _check_phase(z, where)
+        # a stroke's phase runs from 0 to 1; outside, the normalised Gaussian basis
+        # extrapolates without a word (a time step t passed as the phase); a rhythmic
+        # (von Mises) basis is periodic, so any phase is one
+        if not isinstance(self._basis, VonMisesBasis) and bool(
+            ((z < -1e-9) | (z > 1 + 1e-9)).any()
+        ):
+            bad = z[(z < -1e-9) | (z > 1 + 1e-9)][:3].tolist()
+            raise UserInputError(
+                f"{where}: phase {bad} is outside [0, 1]; a phase is the fraction of the "
+                "movement done (time step t of T is z = t / (T - 1))."
+            )
+        return z
 
     def _dz_dt(self, dz_dt: Any, T: int, where: str) -> Tensor:
         v = _to_float_tensor(dz_dt, "dz_dt", where, like=self._mu_w)
@@ -701,6 +720,12 @@ class ProMP:
         sigma_w_reg = _check_nonneg_float(sigma_w_reg, "sigma_w_reg", where)
         sigma_y_floor = _check_nonneg_float(sigma_y_floor, "sigma_y_floor", where)
         K, T, D = y.shape
+        if K < 2:
+            warnings.warn(
+                f"{where}: one demonstration: the weight covariance is only the regulariser "
+                "sigma_w_reg (a ProMP with almost no variance); fit at least 2",
+                stacklevel=2,
+            )
         J = basis.n_basis
         z = _phase_for(z, T, y, where)
         phi = basis(z)  # (T, J)

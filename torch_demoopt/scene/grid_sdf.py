@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import warnings
 from collections.abc import Callable, Sequence
 
 import torch
@@ -297,9 +298,24 @@ class GridSDF:
     ) -> GridSDF:
         """Grid of the exact union SDF of `primitives` (see `from_function` for arguments).
 
-        With no primitives every value is `FAR_DISTANCE`.
+        With no primitives every value is `FAR_DISTANCE`. Warns when a primitive pokes out of
+        the box: outside the grid the field is extrapolated as if every obstacle lay inside
+        it (module docstring), so a point inside that part of the obstacle reads as free.
         """
         primitives = tuple(primitives)
-        return cls.from_function(
+        grid = cls.from_function(
             lambda p: union_sdf(primitives, p), lower, upper, resolution, padding, dtype, device
         )
+        lo, hi = grid.lower.tolist(), grid.upper.tolist()  # with the padding
+        for i, ob in enumerate(primitives):
+            olo, ohi = ob.bounds()
+            if any(a < b for a, b in zip(olo, lo, strict=True)) or any(
+                a > b for a, b in zip(ohi, hi, strict=True)
+            ):
+                warnings.warn(
+                    f"obstacle {i} ({ob}) extends beyond the grid bounds lower={lo}, "
+                    f"upper={hi}; outside the grid its distances are wrong (a point inside "
+                    "it can read as free). Enlarge the grid (e.g. a bigger margin).",
+                    stacklevel=2,
+                )
+        return grid

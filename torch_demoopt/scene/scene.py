@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import numbers
-import warnings
 from collections.abc import Mapping, Sequence
 
 import torch
@@ -163,8 +162,8 @@ class Scene:
 
         Returns:
             GridSDF of the obstacle union; all values `FAR_DISTANCE` for an empty scene.
-            Warns if an obstacle pokes out of the box, since distances outside the grid are
-            extrapolated assuming the obstacles lie inside it.
+            Warns if an obstacle pokes out of the box (`GridSDF.from_primitives`), since
+            distances outside the grid are extrapolated assuming the obstacles lie inside it.
         """
         lo = _per_axis(lower, self.dim, "grid lower bound")
         hi = _per_axis(upper, self.dim, "grid upper bound")
@@ -172,17 +171,6 @@ class Scene:
         key = (lo, hi, res, dtype, torch.device(device) if device is not None else None)
         grid = self._grids.get(key)
         if grid is None:
-            for i, ob in enumerate(self.obstacles):
-                olo, ohi = ob.bounds()
-                if any(a < l for a, l in zip(olo, lo, strict=True)) or any(
-                    b > h for b, h in zip(ohi, hi, strict=True)
-                ):
-                    warnings.warn(
-                        f"obstacle {i} ({ob}) extends beyond the grid bounds lower={list(lo)}, "
-                        f"upper={list(hi)}; distances near it outside the grid are only "
-                        "approximate. Enlarge the grid (e.g. a bigger margin in bounds_around).",
-                        stacklevel=2,
-                    )
             grid = GridSDF.from_primitives(self.obstacles, lo, hi, res, dtype=dtype, device=device)
             self._grids[key] = grid
         return grid
