@@ -186,3 +186,22 @@ def test_short_trajectory_has_no_jerk():
     )
     assert m["jerk_ratio"] is None
     assert_close(m["kl_to_demos"], 0.0, rtol=0, atol=1e-12)
+
+
+def test_compute_metrics_takes_a_loaded_result_and_names_bad_arguments():
+    demos, final, _, result = make_problem()
+    g = torch.Generator().manual_seed(0)
+    loaded = SimpleNamespace(**{**vars(result), "merge": {"kind": "average", "repaired": True}})
+    m = compute_metrics(final, demos, wall_sdf, 1.0, 2, loaded, g, n_samples=20)
+    assert m["merge_repaired"] is True  # load_result keeps the merge info as a dict
+    short = diag_gaussian(demos.mean[:-1], torch.ones(T - 1, D, dtype=torch.float64))
+    cases = [
+        ((short, demos, wall_sdf, 1.0, 2), "final is"),
+        ((final, demos, wall_sdf, 1.0, "3/15"), "window_size"),
+        ((final, demos, wall_sdf, 0.0, 2), "safety_radius"),
+    ]
+    for args, match in cases:
+        with pytest.raises(UserInputError, match=match):
+            compute_metrics(*args, result, g, n_samples=20)
+    with pytest.raises(UserInputError, match="n_samples"):
+        compute_metrics(final, demos, wall_sdf, 1.0, 2, result, g, n_samples=0)

@@ -280,12 +280,26 @@ def compute_metrics(
         demos: d, same shapes.
         sdf: signed distance, (..., D) points [units] -> (...) [units].
         safety_radius: eps [units].
-        window_size: S [time steps], the resolved window length.
+        window_size: S [time steps], the resolved window length (``result.windows.T``).
         result: the `OptimizationResult` (read: initial, seconds, iterations, status,
-            merge.repaired); anything with these attributes.
+            merge.repaired), or a loaded one (`load_result`).
         generator: randomness of the samples (q first, then d).
-        n_samples: samples drawn from q and from d.
+        n_samples: samples drawn from q and from d, >= 2.
     """
+    if (final.T, final.D) != (demos.T, demos.D):
+        raise UserInputError(
+            f"final is (T={final.T}, D={final.D}) but demos (T={demos.T}, D={demos.D}): "
+            "the metrics compare a result with the demonstrations it was optimised against"
+        )
+    if isinstance(window_size, bool) or not isinstance(window_size, int) or window_size < 1:
+        raise UserInputError(
+            f"window_size={window_size!r} must be the window length in steps, an int >= 1 "
+            "(a fraction like '3/15' resolves to result.windows.T)"
+        )
+    if not (isinstance(n_samples, int) and n_samples >= 2):
+        raise UserInputError(f"n_samples={n_samples!r} must be an int >= 2")
+    if not (math.isfinite(float(safety_radius)) and float(safety_radius) > 0):
+        raise UserInputError(f"safety_radius={safety_radius!r} must be a distance > 0")
     warns: list[str] = []
     out: dict = {}
     with torch.no_grad():
@@ -329,7 +343,8 @@ def _optimisation_entries(out: dict, result, warns: list[str]) -> None:
     out["iterations"] = int(result.iterations)
     out["status"] = str(result.status)
     out["converged"] = out["status"] == "converged"
-    out["merge_repaired"] = bool(result.merge.repaired)
+    merge = result.merge  # a MergeInfo, or its dict in a loaded result
+    out["merge_repaired"] = bool(merge["repaired"] if isinstance(merge, dict) else merge.repaired)
     out["warnings"] = warns
 
 

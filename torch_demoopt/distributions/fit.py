@@ -120,7 +120,7 @@ def fit_trajectory_gaussian(
     if not torch.isfinite(trajectories).all():
         raise UserInputError("demonstrations contain NaN or inf values")
     K, T, D = trajectories.shape  # noqa: N806
-    if T < D:
+    if T <= 3 < D:  # 2-D/3-D positions laid out (K, D, L): the usual slip, not a real T
         warnings.warn(
             f"demonstrations of T={T} steps and D={D} DoF: fewer steps than DoF; if they are "
             f"laid out (K, D, T), transpose them to (K, T, D)",
