@@ -246,7 +246,8 @@ def _save_arm_gif(run_dir: Path, setup, q, problem, title: str) -> None:
 
 def task_space_robot(conf, setup, result, sdf, metrics: dict, device):
     """Space=task with a robot: IK of the optimised mean and samples (seed Fig. 3.18); adds
-    `TASK_IK_KEYS` to ``metrics`` (after the task-space keys). Returns the `TaskToJoint`."""
+    `TASK_IK_KEYS` to ``metrics`` (after the task-space keys). Returns the
+    `tasks.joint_space.TaskToJoint`."""
 
     from torch_demoopt.tasks.joint import map_task_result
 

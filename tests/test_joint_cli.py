@@ -340,8 +340,7 @@ def test_end_effector_conditioning_is_the_map_estimate():
     effector of the conditioned mean sits on the goal up to the observation noise."""
     from torch_demoopt.promp import ProMP
     from torch_demoopt.promp.basis import GaussianBasis
-    from torch_demoopt.robots import Planar2Link, RobotSpheres, fit_spheres
-    from torch_demoopt.robots.joint_space import BaseFrame
+    from torch_demoopt.robots import BaseFrame, Planar2Link, RobotSpheres, fit_spheres
     from torch_demoopt.tasks.joint import RobotSetup, condition_on_end_effector
 
     arm = Planar2Link(1.0, 0.8)

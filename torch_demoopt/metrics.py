@@ -458,7 +458,7 @@ def joint_metrics(
         generator: randomness of the samples (q, then d, then d_x).
         n_samples: samples drawn from each distribution.
     """
-    from torch_demoopt.robots.joint_space import end_effector_positions
+    from torch_demoopt.robots.frames import end_effector_positions
 
     warns: list[str] = []
     out: dict = {}
@@ -547,7 +547,7 @@ def joint_conditioned_metrics(
         phase: phase at which the goal was observed.
     """
     from torch_demoopt.promp.pipeline import trajectory_gaussian
-    from torch_demoopt.robots.joint_space import end_effector_positions
+    from torch_demoopt.robots.frames import end_effector_positions
 
     warns: list[str] = []
     base, spheres = problem.base, problem.spheres
@@ -588,7 +588,7 @@ def task_ik_metrics(
     """Robot metrics of a task-space result mapped to joints (`TASK_IK_KEYS`).
 
     Args:
-        mapped: `robots.TaskToJoint` (IK of the mean (1, T, D) and of samples (n, T, D)).
+        mapped: `tasks.joint_space.TaskToJoint` (IK of the mean (1, T, D) and of samples (n, T, D)).
         spheres: the arm's `RobotSpheres`.
         sdf_base: signed distance in the robot's base frame [world units].
         safety_radius: eps [world units].

@@ -175,7 +175,7 @@ class RobotConfig:
     l1, l2: link lengths of planar_2link [world units].
     elbow: planar_2link's IK branch, "up" (q2 <= 0) or "down" (q2 >= 0).
     normalization: per-joint normalisation of the joint-space optimisation (seed 3.3.2):
-        "demos", "limits" or "none" (robots/joint_space.py).
+        "demos", "limits" or "none" (tasks/joint_space.py).
     limit_margin: band inside the joint limits penalised by the joint-limit reward [rad];
         null: no penalty (rollouts are still cut at the limits).
     limit_weight: that penalty per step and joint at a limit.

@@ -5,7 +5,9 @@ A problem may also carry ``goals`` (B, D): then the experiment runs the ProMP st
 (torch_demoopt/promp/pipeline.py) and conditions on the goals ``promp.condition_on``.
 
 `tasks.joint` puts a robot under any of these problems (``robot.*``, ``space=joint``):
-`build_robot` and `build_joint_task` (IK of the demos, whole-arm reward).
+`build_robot` and `build_joint_task` (IK of the demos, whole-arm reward), on the
+joint-space problem of `tasks.joint_space` (normalisation, the reward of every collision
+sphere, the reverse path task space -> IK).
 """
 
 from torch_demoopt.tasks.joint import JointTask, RobotSetup, build_joint_task, build_robot

@@ -7,10 +7,10 @@ tasks/pick_place.py, whose builders are used unchanged):
       + robot (planar 2-link arm, the shipped KUKA LBR iiwa 14, or any URDF chain)
       + collision spheres on every link + where the robot stands (base pose)
       -> space=joint: `JointTask`: IK of every demo point, joint-space demo distribution,
-         per-joint normalisation, whole-arm obstacle reward (robots/joint_space.py), plus
+         per-joint normalisation, whole-arm obstacle reward (tasks/joint_space.py), plus
          the end-effector goal term (``robot.goal_*``, below)
       -> space=task:  the task-space result is mapped to joints afterwards
-         (`robots.task_result_to_joint`), see experiments/optimize.py.
+         (`tasks.joint_space.task_result_to_joint`), see experiments/optimize.py.
 
 World units are the task's (mm for the LASA letters, m for pick-and-place); the robot's
 lengths (planar link lengths, URDF offsets, sphere radii, base position) are given in the
@@ -87,12 +87,8 @@ from torch_demoopt.robots import (
     RobotSpheres,
     fit_spheres,
 )
-from torch_demoopt.robots.joint_space import (
-    BaseFrame,
-    JointSpaceProblem,
-    build_joint_space_problem,
-    end_effector_positions,
-)
+from torch_demoopt.robots.frames import BaseFrame, end_effector_positions
+from torch_demoopt.tasks.joint_space import JointSpaceProblem, build_joint_space_problem
 from torch_demoopt.tasks.letter import _as_config, resolve_device, resolve_dtype
 
 __all__ = [
@@ -780,10 +776,10 @@ def map_task_result(cfg, setup: RobotSetup, final, sdf, generator: torch.Generat
         generator: randomness of the samples and the IK restarts.
 
     Returns:
-        (`robots.TaskToJoint`, `metrics.task_ik_metrics` dict).
+        (`tasks.joint_space.TaskToJoint`, `metrics.task_ik_metrics` dict).
     """
     from torch_demoopt.metrics import task_ik_metrics
-    from torch_demoopt.robots import task_result_to_joint
+    from torch_demoopt.tasks.joint_space import task_result_to_joint
 
     cfg = _as_config(cfg)
     n = cfg.robot.ik_samples

@@ -15,15 +15,17 @@ from torch_demoopt.optim.optimize import OptimizerConfig, optimize
 from torch_demoopt.robots import (
     IIWA14_SPHERES,
     IIWA14_URDF,
-    JointNormalization,
     KinematicChain,
     Planar2Link,
     RobotSpheres,
-    build_joint_space_problem,
     fit_spheres,
-    task_result_to_joint,
 )
 from torch_demoopt.scene import Scene, Sphere
+from torch_demoopt.tasks.joint_space import (
+    JointNormalization,
+    build_joint_space_problem,
+    task_result_to_joint,
+)
 
 F64 = torch.float64
 
