@@ -93,6 +93,11 @@ def test_foreign_or_unknown_files_fail(tmp_path, payload, match):
 def test_missing_and_garbage_files_fail(tmp_path):
     with pytest.raises(UserInputError, match="no such result file"):
         load_result(tmp_path / "nope.pt")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "result.pt").write_bytes(b"")
+    with pytest.raises(UserInputError, match=r"is a run folder; give its result file"):
+        load_result(run)
     (tmp_path / "junk.pt").write_text("not a torch file")
     with pytest.raises(UserInputError, match="cannot be read"):
         load_result(tmp_path / "junk.pt")

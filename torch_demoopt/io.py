@@ -209,6 +209,8 @@ def load_result(path: str | os.PathLike, map_location="cpu") -> LoadedResult:
             version of the package does not read.
     """
     path = Path(path)
+    if path.is_dir() and (path / "result.pt").is_file():
+        raise UserInputError(f"{path} is a run folder; give its result file, {path / 'result.pt'}")
     if not path.is_file():
         raise UserInputError(f"{path}: no such result file; give the result.pt of a run.")
     try:

@@ -42,6 +42,12 @@ def test_log_prob_matches_torch_multivariate_normal():
     assert_close(p.log_prob(x), ref, rtol=1e-10, atol=1e-10)
 
 
+def test_mean_and_covariance_must_share_dtype():
+    p = random_gaussian(T=3, D=2)
+    with pytest.raises(UserInputError, match="give both the same dtype"):
+        TrajectoryGaussian(p.mean.float(), p.covariance)
+
+
 def test_log_prob_and_fit_name_a_wrong_layout():
     p = random_gaussian(T=6, D=2)
     x = p.sample(3, torch.Generator().manual_seed(0))  # (3, 6, 2)

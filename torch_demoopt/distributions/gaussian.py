@@ -41,6 +41,12 @@ class TrajectoryGaussian:
         if self.mean.dim() < 2:
             raise UserInputError(f"mean must be (..., T, D), got shape {tuple(self.mean.shape)}")
         m = self.mean.shape[-2] * self.mean.shape[-1]
+        if (self.mean.dtype, self.mean.device) != (self.covariance.dtype, self.covariance.device):
+            raise UserInputError(
+                f"mean is {self.mean.dtype} on {self.mean.device} but covariance "
+                f"{self.covariance.dtype} on {self.covariance.device}; give both the same "
+                "dtype and device"
+            )
         if self.covariance.shape[-2:] != (m, m):
             raise UserInputError(
                 f"covariance must be (..., {m}, {m}) for a mean of shape "
