@@ -8,13 +8,14 @@ TORCH_INDEX ?=
 
 .PHONY: run test venv bench clean-venv
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	# torch first, pinned, so nothing pulls a CUDA build: on this project's machines pip
 	# finds the CPU wheel on local disk; elsewhere set TORCH_INDEX (README, Quick start)
 	$(BIN)/python -m pip install --quiet torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
-	$(BIN)/python -m pip install --quiet -e ".[lasa,test,launchers]"
+	# the versions CI was green with (constraints.txt), not whatever is newest today
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[lasa,test,launchers]"
 	touch $(STAMP)
 
 venv: $(STAMP)

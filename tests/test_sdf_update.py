@@ -231,7 +231,9 @@ def test_truncation_at_required_value_leaves_rewards_and_gradients_unchanged():
     assert_close(gg[ok], gw[ok], rtol=0, atol=1e-9)
     # ... deeper inside (here: the filled space under the table) the penalty is capped
     assert int((~ok).sum()) > 0
-    assert bool((got[~ok] >= want[~ok]).all())
+    # (no more negative than the full penalty, up to float rounding: the same values can
+    # differ in their last bits on some machines)
+    assert bool((got[~ok] >= want[~ok] - 1e-12 * want[~ok].abs().clamp_min(1.0)).all())
     assert float(got.detach().min()) >= -100.0 * (eps + tau) / eps - 1e-9
     # a truncation below eps + r + diagonal is refused when checked
     with pytest.raises(UserInputError, match="truncation"):
