@@ -115,6 +115,7 @@ def run(setting: str, source: str, extra: tuple[str, ...] = ()) -> tuple[dict, l
         result.windows.T,
         result,
         torch.Generator().manual_seed(conf.seed + 1),
+        demo_positions=problem.demos.positions,
     )
     dev = (result.final.mean - result.demos.mean).abs().amax(0)
     x = result.final.sample(1000, torch.Generator().manual_seed(conf.seed + 1))
@@ -132,6 +133,8 @@ def run(setting: str, source: str, extra: tuple[str, ...] = ()) -> tuple[dict, l
         "dev_y": float(dev[1]),
         "dev_z": float(dev[2]),
         "jerk_ratio": m["jerk_ratio"],
+        # issue 14: the variance of q over d's, averaged over all steps and DoFs
+        "variance_kept": float((result.final.variance / result.demos.variance).mean()),
         "seconds": m["optimize_seconds"],
         "iterations": m["iterations"],
         "status": m["status"],
@@ -176,6 +179,7 @@ def run(setting: str, source: str, extra: tuple[str, ...] = ()) -> tuple[dict, l
                 "collision_free_truth": c_truth["collision_free_rate"],
                 "goal_error": c["goal_error"],
                 "kl_to_demos": c["kl_to_demos"],
+                "jerk_ratio": c["jerk_ratio"],
                 "end_std": c["end_std"],
             }
         )
@@ -264,6 +268,7 @@ def main() -> None:
         ("dev_z", "max dev. mean z [m]"),
         ("dev_y", "max dev. mean y [m]"),
         ("jerk_ratio", "jerk ratio"),
+        ("variance_kept", "variance kept (all steps)"),
         ("seconds", "optimise [s]"),
         ("iterations", "iterations"),
         ("condition_ms", "condition [ms]"),
@@ -278,6 +283,7 @@ def main() -> None:
         ("safety_free", "safety-free"),
         ("goal_error", "goal error [m]"),
         ("kl_to_demos", "KL to demos given box"),
+        ("jerk_ratio", "jerk ratio vs demos given box"),
         ("end_std", "end std [m]"),
     ]
     checks = verdict(opt_rows, cond_rows)

@@ -19,6 +19,10 @@ defaults:
   - override scene: pick_place_a
   - _self_
 
+# warm starts (each update continues from the last) exist for the full-Gaussian policy only
+optimizer:
+  policy: gaussian
+  B: 1.0
 space: task
 method: reps
 seed: 0

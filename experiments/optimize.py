@@ -10,6 +10,7 @@
     python experiments/optimize.py task=pick_place scene=pick_place_d robot=kuka_iiwa14 space=joint
     python experiments/optimize.py task=pick_place robot=urdf robot.urdf=arm.urdf robot.ee_link=tcp
     python experiments/optimize.py method=stomp task=letter
+    python experiments/optimize.py method=cpmp task=letter cpmp.alpha=0.01
     tensorboard --logdir outputs/
 
 Pipeline: task (demos -> d, scene, reward; torch_demoopt/tasks) -> modified REPS over
@@ -47,6 +48,11 @@ With a robot (``robot=planar_2link | kuka_iiwa14 | urdf``, torch_demoopt/tasks/j
 
 ``method=stomp`` runs the STOMP baseline on the task's problem instead
 (torch_demoopt/tasks/stomp_run.py), in task space.
+``method=cpmp`` runs the Constrained-ProMP baseline (``cpmp.*``, baselines/cpmp.py) in
+place of the optimiser, in task space: its result is wrapped as an `OptimizationResult`
+(torch_demoopt/tasks/cpmp_run.py, which says what the history holds), so metrics, figures,
+the ProMP stage and result.pt are those of method=reps; result.pt adds ``extra["cpmp"]``
+(CPMP's weights, per-step collision probabilities, multipliers).
 
 Errors a user can fix (bad value, missing file, impossible setting) print one line
 ``error: ...`` on stderr and exit with code 2, without a traceback; set
@@ -99,16 +105,22 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         raise UserInputError(
             f"task.name={conf.task.name!r} is unknown; choose one of {list(TASKS)}."
         )
-    if conf.method == "stomp" and conf.space == "joint":
+    baseline = conf.method in ("stomp", "cpmp")
+    if baseline and conf.space == "joint":
         raise UserInputError(
-            "method=stomp runs in task space only; drop space=joint (or use method=reps)."
+            f"method={conf.method} runs in task space only; drop space=joint (or use method=reps)."
         )
-    if conf.method == "stomp" and (conf.robot.name != "none" or conf.init):
+    if baseline and (conf.robot.name != "none" or conf.init):
+        what = "one task-space trajectory" if conf.method == "stomp" else "the demos' ProMP"
         raise UserInputError(
-            "method=stomp optimises one task-space trajectory from scratch: it takes no "
+            f"method={conf.method} optimises {what} from scratch: it takes no "
             f"robot (robot={conf.robot.name}) and no warm start (init={conf.init}); drop "
             "them, or use method=reps."
         )
+    if conf.method == "cpmp":
+        from torch_demoopt.baselines.cpmp import validate as validate_cpmp
+
+        validate_cpmp(conf.cpmp)  # before the task is built
     problem = TASKS[conf.task.name](conf)
     if conf.method == "stomp":
         from torch_demoopt.tasks.stomp_run import run_stomp
@@ -130,16 +142,18 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     device = problem.demo_dist.mean.device
     T = problem.demo_dist.T  # noqa: N806
 
+    def cost_fn(samples):  # eq. 3.2's cost per iteration (TensorBoard cost/obstacle)
+        return obstacle_cost(samples, sdf, eps, T)
+
     tb = TensorBoardLogger(run_dir, conf.logger.tensorboard)
     try:
-        result = _optimize_logged(
-            conf,
-            problem.demo_dist,
-            problem.reward_fn,
-            lambda samples: obstacle_cost(samples, sdf, eps, T),
-            tb,
-            device,
-        )
+        cpmp = None
+        if conf.method == "cpmp":
+            result, cpmp = _cpmp_logged(conf, problem, cost_fn, tb, device)
+        else:
+            result = _optimize_logged(
+                conf, problem.demo_dist, problem.reward_fn, cost_fn, tb, device
+            )
         metrics = compute_metrics(
             result.final,
             result.demos,
@@ -148,6 +162,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             window_size=result.windows.T,  # resolved window length S
             result=result,
             generator=torch.Generator(device=device).manual_seed(conf.seed + 1),
+            demo_positions=problem.demos.positions,
         )
         arm = None
         if setup is not None:
@@ -179,6 +194,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             "demonstrations": _demos_dict(problem.demos),
             "warm_start": warm_start_record(conf, result, problem.reward_fn),
         }
+        if cpmp is not None:
+            extra["cpmp"] = cpmp
         if arm is not None:
             extra["robot"] = {
                 **setup.state_dict(),
@@ -444,13 +461,7 @@ def _optimize_logged(conf, demo_dist, reward_fn, cost_fn, tb, device, project=No
 
     from torch_demoopt.optim.optimize import optimize
 
-    costs: list[float] = []
-
-    def callback(iteration: int, stats: dict, samples) -> None:
-        cost = cost_fn(samples)
-        costs.append(cost)
-        tb.log_scalars(iteration, {**stats, "cost/obstacle": cost})
-
+    callback, costs = _logging_callback(cost_fn, tb)
     generator = torch.Generator(device=device).manual_seed(conf.seed)
     if conf.init:
         result = _warm_started(conf, demo_dist, reward_fn, generator, callback, project)
@@ -468,6 +479,54 @@ def _optimize_logged(conf, demo_dist, reward_fn, cost_fn, tb, device, project=No
         )
     result.history["cost/obstacle"] = torch.tensor(costs, dtype=torch.float64)
     return result
+
+
+def _logging_callback(cost_fn, tb):
+    """The per-iteration callback of the optimisers, and the list of costs it fills."""
+    costs: list[float] = []
+
+    def callback(iteration: int, stats: dict, samples) -> None:
+        cost = cost_fn(samples)
+        costs.append(cost)
+        tb.log_scalars(iteration, {**stats, "cost/obstacle": cost})
+
+    return callback, costs
+
+
+def _cpmp_logged(conf, problem, cost_fn, tb, device):
+    """method=cpmp in place of `_optimize_logged` (tasks/cpmp_run.py): CPMP on the task's
+    demos and distance field with ``conf.cpmp`` and r = scene.safety_radius, every outer
+    iteration logged like an optimiser iteration (with "cost/obstacle" of its monitoring
+    samples). Returns the `OptimizationResult` and `cpmp_record` (result.pt extra)."""
+
+    from torch_demoopt.tasks.cpmp_run import cpmp_optimization, cpmp_record
+
+    callback, costs = _logging_callback(cost_fn, tb)
+    eps = float(conf.scene.safety_radius)
+    result, res = cpmp_optimization(
+        problem.demos.positions,
+        problem.demo_dist,
+        problem.reward_fn,
+        problem.sdf,
+        eps,
+        conf.cpmp,
+        conf.window,
+        generator=torch.Generator(device=device).manual_seed(conf.seed),
+        callback=callback,
+        progress=conf.logger.progress,
+    )
+    result.history["cost/obstacle"] = torch.tensor(costs, dtype=torch.float64)
+    log.info(
+        "CPMP: %s after %d outer iterations, KL(q_w || d_w)=%.3g nats, "
+        "max collision probability %.3g (alpha=%g), max violation %.3g",
+        res.status,
+        res.iterations,
+        res.kl,
+        float(res.probabilities.max()),
+        conf.cpmp.alpha,
+        res.max_violation,
+    )
+    return result, cpmp_record(res, eps)
 
 
 def _warm_started(conf, demo_dist, reward_fn, generator, callback, project):

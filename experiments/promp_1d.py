@@ -89,7 +89,9 @@ def disc_reward(center, radius: float, safety_radius: float, weight: float, T: i
         pts = torch.stack([z.expand(x.shape[:-1]), x[..., 0]], dim=-1)  # (..., T, 2)
         return disc.sdf(pts)
 
-    return sdf, ObstacleReward(sdf, safety_radius, weight)
+    reward = ObstacleReward(sdf, safety_radius, weight)
+    reward.pointwise = False  # the phase is the step index: whole trajectories only
+    return sdf, reward
 
 
 def run(cfg: Promp1DConfig, out: Path) -> dict:

@@ -44,7 +44,7 @@ CASES = [
     (["window.size=1"], ["window.size"]),
     (["optimizer.B=-1"], ["optimizer.B"]),
     (["optimizer.epsilon=0"], ["optimizer.epsilon"]),
-    (["optimizer.samples=5"], ["optimizer.samples"]),
+    (["optimizer.policy=gaussian", "optimizer.samples=5"], ["optimizer.samples"]),
     (["merge.kind=bogus"], ["merge.kind"]),
     (["scene.obstacles=[{kind: triangle, center: [0, 0], radius: 1}]"], ["triangle"]),
     (["scene.obstacles=[{kind: circle, center: [0, 0], radius: -1}]"], ["radius"]),

@@ -110,6 +110,7 @@ def test_a_failing_sweep_job_ends_only_itself(tmp_path):
         [
             "-m",
             *[a for a in TINY if not a.startswith(("window.size", "optimizer.samples"))],
+            "optimizer.policy=gaussian",  # its samples must exceed the window dimension
             "optimizer.samples=25",
             "window.size=15,5",
             "logger.figures=false",

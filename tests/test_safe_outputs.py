@@ -42,7 +42,7 @@ def toy_result(dtype: torch.dtype):
     return optimize(
         d,
         reward,
-        OptimizerConfig(samples=30, iterations=3),
+        OptimizerConfig(policy="gaussian", B=1.0, samples=30, iterations=3),
         WindowConfig(size="4"),
         generator=torch.Generator().manual_seed(1),
     )

@@ -195,3 +195,76 @@ def test_views_handle_obstacles_below_zero_height():
     samples = {"optimised": torch.zeros(3, 5, 3, dtype=torch.float64) + 0.1}
     fig = plot_views(samples, sdf=sdf)
     assert len(fig.axes) >= 2
+
+
+def test_samples_beside_the_demos_on_shared_axes_with_jerk_ratio_and_kl():
+    from torch_demoopt.metrics import mean_squared_jerk
+
+    g = torch.Generator().manual_seed(3)
+    demos = torch.randn(4, T, 2, generator=g, dtype=torch.float64).cumsum(1)
+    d = TrajectoryGaussian(demos.mean(0), torch.eye(T * 2, dtype=torch.float64))
+    q = TrajectoryGaussian(demos.mean(0) + 0.5, 0.25 * torch.eye(T * 2, dtype=torch.float64))
+    x, y = q.sample(30, g), d.sample(20, g)
+    y[:3, 5, 1] = -100.0  # three samples of d dip below the wall y = -50
+
+    def sdf(p):
+        return p[..., 1] + 50.0
+
+    fig = plot_samples(
+        x,
+        None,
+        q.mean,
+        sdf,
+        d.mean,
+        demos=demos,
+        demo_samples=y,
+        dist=q,
+        demo_dist=d,
+        units="mm",
+    )
+    ref_ax, ax = fig.axes[:2]
+    assert ref_ax.get_shared_x_axes().joined(ref_ax, ax)
+    assert ref_ax.get_shared_y_axes().joined(ref_ax, ax)
+    fig.canvas.draw()
+    assert ref_ax.get_xlim() == ax.get_xlim() and ref_ax.get_ylim() == ax.get_ylim()
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("x [mm]", "y [mm]")
+    assert len(ref_ax.lines) == 20 + 4 + 1  # samples of d, demonstrations, demo mean
+    assert len(ax.lines) == 30 + 1 + 1  # samples of q, demo mean, mean
+    assert "3 touching" in ref_ax.get_title() and "0 touching" in ax.get_title()
+    title = fig.texts[0].get_text()
+    jerk = float(mean_squared_jerk(x) / mean_squared_jerk(y))
+    assert f"jerk ratio q/d = {jerk:.3g}" in title
+    assert f"KL(q‖d) = {float(q.kl(d)):.4g} nats" in title
+    # only the demonstrations: the jerk ratio is over them, no KL without both Gaussians
+    fig = plot_samples(x, None, demos=demos)
+    jerk = float(mean_squared_jerk(x) / mean_squared_jerk(demos))
+    assert f"jerk ratio q/demos = {jerk:.3g}" in fig.texts[0].get_text()
+    assert "KL" not in fig.texts[0].get_text()
+
+
+@pytest.mark.parametrize("D", [1, 4])
+def test_samples_beside_the_demos_over_time_for_other_dofs(D):  # noqa: N803
+    demos, result = problem(D)
+    g = torch.Generator().manual_seed(0)
+    x, y = result.final.sample(5, g), result.demos.sample(6, g)
+    fig = plot_samples(
+        x, demos=demos.positions, demo_samples=y, dist=result.final, demo_dist=result.demos
+    )
+    assert len(fig.axes) == D
+    assert len(fig.axes[0].lines) == 6 + 4 + 5  # same axes: d's samples, demos, q's samples
+    assert "KL(q‖d) = 0 nats" in fig.texts[0].get_text()  # q = d in this problem
+
+
+def test_make_figures_samples_figure_shows_the_demos_and_the_comparison():
+    demos, result = problem(2)
+    samples = result.final.sample(7, torch.Generator().manual_seed(1))
+    y = result.demos.sample(9, torch.Generator().manual_seed(2))
+    fig = make_figures(demos, result, None, samples, demo_samples=y)["samples"]
+    assert len(fig.axes) == 2
+    assert len(fig.axes[0].lines) == 9 + 4 + 1
+    assert "9 samples of d" in fig.axes[0].get_title()
+    assert fig.axes[1].get_xlabel() == "x [mm]"
+    assert "jerk ratio q/d" in fig.texts[0].get_text()
+    # old call: default samples of d, as many as the samples of q
+    fig = make_figures(demos, result, None, samples)["samples"]
+    assert "7 samples of d" in fig.axes[0].get_title()

@@ -14,6 +14,13 @@ eq. 3.2, S = window size in points):
   within eps of it, sdf(mu_d(t)) <= eps (the demo mean, not q, so that the set of steps
   compared does not depend on the result). t is *far* when |t - s| > 2 S for every near
   step s; without any near step every step is far. null when no step is far.
+- ``variance_ratio_distant``: the same ratio averaged over the *distant* time steps, those
+  whose **demo mean** is farther than a quarter of the demonstrations' extent from every
+  obstacle surface, sdf(mu_d(t)) > 0.25 * extent, with extent = the diagonal of the
+  demonstrations' axis-aligned bounding box [demo units] (of `demo_positions` (K, T, D) when
+  given, else of the demo mean trajectory mu_d alone, which is smaller when the demos
+  spread). Unlike ``variance_ratio_far`` the set does not depend on eps or S, only on the
+  scene and the demos' size. null when no step is that far.
 - ``jerk_ratio``: mean squared third difference along time of `n_samples` samples of q over
   the same for `n_samples` samples of d (null for T < 4).
 - ``optimize_seconds``, ``iterations``, ``converged``, ``status``, ``merge_repaired``:
@@ -34,6 +41,9 @@ the same goal, d_g, both as trajectory Gaussians at the T steps (eq. 2.15, with 
 - ``kl_to_demos``: KL(p_g || d_g) [nats]: how far the obstacles moved the motion to g from
   what the demonstrations alone would do for g (0 without obstacles, up to the optimiser's
   and the projection's error).
+- ``jerk_ratio``: mean squared third difference of `n_samples` samples of p_g over the same
+  for `n_samples` samples of d_g (drawn after those of p_g from the same generator); null
+  without a reference d_g or for T < 4.
 - ``end_std``: sqrt of the trace of p_g's covariance at z_g [world units], the remaining
   spread at the goal.
 
@@ -51,16 +61,22 @@ of q are cut at the joint limits where the robot is evaluated, as they would be 
   [nats] (equal to the optimiser's in normalised units: KL is invariant under the map).
 - ``mean_max_deviation``: max_t ||mu_q(t) - mu_d(t)|| [rad]; ``variance_ratio_far``,
   ``jerk_ratio``: as above, per joint; a step is near when some sphere of the arm at the
-  demos' mean configuration is within eps of an obstacle.
+  demos' mean configuration is within eps of an obstacle. ``variance_ratio_distant``: per
+  joint, on the steps where *every* sphere of the arm at the demos' mean configuration is
+  farther than 0.25 x the extent of the task-space demos (``demos_task``, [world units])
+  from the obstacles (the arm's clearance in place of the point's).
 - ``ee_*``: the task metrics of the end effector (forward kinematics of the samples),
   against d_x: ``ee_collision_free_rate`` / ``ee_safety_free_rate`` (the end-effector
   point alone, as in task space), ``ee_mean_max_deviation`` [world units] (the end
   effector of the mean configuration against the demos' mean path),
   ``ee_variance_ratio_far`` (sample variance of the end effector over d_x's variance, near
-  = the task-space rule), ``ee_jerk_ratio``, ``ee_end_error`` ||ee(mu_q(T-1)) - mu_dx(T-1)||
-  and ``ee_start_error`` ||ee(mu_q(0)) - mu_dx(0)|| [world units] (whether the motion still
-  starts where the demonstrations do, e.g. at the grasp: the whole-arm reward can move the
-  start when the demos' own start posture collides).
+  = the task-space rule), ``ee_variance_ratio_distant`` (the same ratio on the steps where
+  d_x's mean is farther than 0.25 x the extent of ``demos_task`` from the obstacles: the
+  task-space rule on the end-effector point), ``ee_jerk_ratio``,
+  ``ee_end_error`` ||ee(mu_q(T-1)) - mu_dx(T-1)|| and ``ee_start_error``
+  ||ee(mu_q(0)) - mu_dx(0)|| [world units] (whether the motion still starts where the
+  demonstrations do, e.g. at the grasp: the whole-arm reward can move the start when the
+  demos' own start posture collides).
 - the optimisation entries and ``warnings`` as above.
 
 Conditioned in joint space (`joint_conditioned_metrics`, `JOINT_CONDITIONED_KEYS`): the
@@ -68,8 +84,9 @@ joint-space ProMP conditioned on its end effector reaching goal g at z_g
 (`tasks.joint.condition_on_end_effector`): whole-arm ``collision_free_rate`` /
 ``safety_free_rate``, ``joint_limit_rate``, ``ee_goal_error`` = ||ee(mean of p_g at z_g) -
 g|| [world units], ``ee_start_error`` = ||ee(mean of p_g at 0) - mean of the demos' start||
-[world units], ``kl_to_demos`` (against the demos' joint ProMP conditioned the same way),
-``end_std`` [rad].
+[world units], ``kl_to_demos`` and ``jerk_ratio`` (against the demos' joint ProMP
+conditioned the same way; the jerk of joint samples cut at the limits, averaged over
+joints, as `joint_metrics`' ``jerk_ratio``), ``end_std`` [rad].
 
 Task space with a robot (`task_ik_metrics`, keys `TASK_IK_KEYS`, added to the task-space
 keys): the optimised distribution's mean and ``robot.ik_samples`` samples mapped to joints
@@ -102,6 +119,7 @@ __all__ = [
     "TASK_IK_KEYS",
     "compute_metrics",
     "conditioned_metrics",
+    "demo_extent",
     "far_steps",
     "joint_conditioned_metrics",
     "joint_metrics",
@@ -118,6 +136,7 @@ METRIC_KEYS = (
     "kl_to_demos_initial",
     "mean_max_deviation",
     "variance_ratio_far",
+    "variance_ratio_distant",
     "jerk_ratio",
     "optimize_seconds",
     "iterations",
@@ -132,6 +151,7 @@ CONDITIONED_KEYS = (
     "safety_free_rate",
     "goal_error",
     "kl_to_demos",
+    "jerk_ratio",
     "end_std",
 )
 
@@ -144,11 +164,13 @@ JOINT_METRIC_KEYS = (
     "kl_to_demos_initial",
     "mean_max_deviation",
     "variance_ratio_far",
+    "variance_ratio_distant",
     "jerk_ratio",
     "ee_collision_free_rate",
     "ee_safety_free_rate",
     "ee_mean_max_deviation",
     "ee_variance_ratio_far",
+    "ee_variance_ratio_distant",
     "ee_jerk_ratio",
     "ee_end_error",
     "ee_start_error",
@@ -167,6 +189,7 @@ JOINT_CONDITIONED_KEYS = (
     "ee_goal_error",
     "ee_start_error",
     "kl_to_demos",
+    "jerk_ratio",
     "end_std",
 )
 
@@ -213,6 +236,43 @@ def mean_squared_jerk(x: Tensor) -> Tensor:
     """
     j = x[:, 3:] - 3 * x[:, 2:-1] + 3 * x[:, 1:-2] - x[:, :-3]  # (N, T-3, D)
     return j.square().mean()
+
+
+DISTANT_FRACTION = 0.25  # of the demos' extent: the clearance that makes a step "distant"
+
+
+def demo_extent(positions: Tensor) -> Tensor:
+    """Diagonal of the axis-aligned bounding box of all points of some trajectories.
+
+    Args:
+        positions: (K, T, D) demonstrations or (T, D) one trajectory [units].
+    Returns:
+        () [units].
+    """
+    p = positions.reshape(-1, positions.shape[-1])  # (K*T, D)
+    return (p.amax(0) - p.amin(0)).norm()
+
+
+def _ratio_distant(
+    var_q: Tensor,
+    var_d: Tensor,
+    clearance: Tensor,
+    extent,
+    name: str,
+    warns: list[str],
+    what: str = "the demo mean",
+):
+    """Mean of var_q / var_d (T, D) over the steps whose clearance (T,) [units] exceeds
+    `DISTANT_FRACTION` x extent, or None with a warning naming `name`."""
+    distant = clearance > DISTANT_FRACTION * extent  # (T,)
+    if bool(distant.any()):
+        return (var_q / var_d)[distant].mean()
+    warns.append(
+        f"{name} is null: {what} is nowhere farther than {DISTANT_FRACTION} x the "
+        f"demos' extent (= {float(DISTANT_FRACTION * extent):.4g}) from an obstacle (its "
+        f"largest clearance is {float(clearance.amax()):.4g})"
+    )
+    return None
 
 
 def obstacle_cost(
@@ -272,6 +332,7 @@ def compute_metrics(
     result,
     generator: torch.Generator | None = None,
     n_samples: int = 1000,
+    demo_positions: Tensor | None = None,
 ) -> dict:
     """All metrics of the module docstring as a JSON-ready dict (no NaN, plain types).
 
@@ -285,6 +346,10 @@ def compute_metrics(
             merge.repaired), or a loaded one (`load_result`).
         generator: randomness of the samples (q first, then d).
         n_samples: samples drawn from q and from d, >= 2.
+        demo_positions: (K, T', D) the demonstrations d was fitted to [units], whose
+            bounding-box diagonal is the extent of ``variance_ratio_distant`` (any T': only
+            the points matter). Default None: the bounding box of the demo mean mu_d, which
+            is smaller than the demos' when they spread, so more steps count as distant.
     """
     if (final.T, final.D) != (demos.T, demos.D):
         raise UserInputError(
@@ -300,6 +365,19 @@ def compute_metrics(
         raise UserInputError(f"n_samples={n_samples!r} must be an int >= 2")
     if not (math.isfinite(float(safety_radius)) and float(safety_radius) > 0):
         raise UserInputError(f"safety_radius={safety_radius!r} must be a distance > 0")
+    if demo_positions is not None:
+        shape = getattr(demo_positions, "shape", None)
+        if (
+            not isinstance(demo_positions, Tensor)
+            or demo_positions.dim() != 3
+            or shape[-1] != demos.D
+            or shape[0] * shape[1] == 0
+        ):
+            raise UserInputError(
+                f"demo_positions must be the (K, T, D={demos.D}) demonstrations (a tensor), "
+                f"got {type(demo_positions).__name__} of shape {tuple(shape or ())}"
+            )
+        demo_positions = demo_positions.to(demos.mean)
     warns: list[str] = []
     out: dict = {}
     with torch.no_grad():
@@ -323,6 +401,10 @@ def compute_metrics(
                 f"variance_ratio_far is null: no time step is more than 2 x {window_size} "
                 "steps away from the steps where the demo mean is within safety_radius"
             )
+        extent = demo_extent(demos.mean if demo_positions is None else demo_positions)
+        out["variance_ratio_distant"] = _ratio_distant(
+            final.variance, demos.variance, sdf(demos.mean), extent, "variance_ratio_distant", warns
+        )
 
         if final.T >= 4:
             y = demos.sample(n_samples, generator)
@@ -364,13 +446,13 @@ def conditioned_metrics(
     Args:
         conditioned: p_g, the optimised ProMP conditioned on `goal` (a `ProMP`).
         reference: d_g, the demonstrations' ProMP conditioned on the same goal, or None
-            (then ``kl_to_demos`` is null).
+            (then ``kl_to_demos`` and ``jerk_ratio`` are null).
         goal: (D,) goal [world units].
         sdf: signed distance, (..., D) points [units] -> (...) [units].
         safety_radius: eps [units].
         T: time steps at which p_g is evaluated (phases linspace(0, 1, T)).
-        generator: randomness of the samples.
-        n_samples: samples drawn from p_g.
+        generator: randomness of the samples (p_g first, then d_g).
+        n_samples: samples drawn from p_g and from d_g.
         phase: phase at which the goal was observed.
     """
     from torch_demoopt.promp.pipeline import trajectory_gaussian
@@ -382,11 +464,19 @@ def conditioned_metrics(
         z = torch.tensor([float(phase)], dtype=conditioned.dtype, device=conditioned.device)
         mean_g, var_g = conditioned.marginals(z)  # (1, D) each
         g = torch.as_tensor(goal, dtype=mean_g.dtype, device=mean_g.device)
+        ref = None if reference is None else trajectory_gaussian(reference, T)
+        jerk = None
+        if ref is not None:
+            if T >= 4:
+                jerk = mean_squared_jerk(x) / mean_squared_jerk(ref.sample(n_samples, generator))
+            else:
+                warns.append(f"jerk_ratio is null: T={T} < 4 has no third difference")
         out = {
             "collision_free_rate": collision_free(x, sdf, 0.0).double().mean(),
             "safety_free_rate": collision_free(x, sdf, float(safety_radius)).double().mean(),
             "goal_error": (mean_g[0] - g).norm(),
-            "kl_to_demos": None if reference is None else p.kl(trajectory_gaussian(reference, T)),
+            "kl_to_demos": None if ref is None else p.kl(ref),
+            "jerk_ratio": jerk,
             "end_std": var_g[0].sum().sqrt(),
         }
     return _finite_section(out, CONDITIONED_KEYS, warns)
@@ -490,6 +580,17 @@ def joint_metrics(
                 "steps away from the steps where the arm at the demos' mean is within "
                 "safety_radius"
             )
+        extent = demo_extent(problem.demos_task.to(task_demos.mean))  # [world units]
+        arm_clearance = robot_clearance(q_demo_mean, spheres, sdf_base).amin(-1)  # (T,)
+        out["variance_ratio_distant"] = _ratio_distant(
+            q_dist.variance,
+            d_joint.variance,
+            arm_clearance,
+            extent,
+            "variance_ratio_distant",
+            warns,
+            "the arm at the demos' mean configuration",
+        )
         y = None
         if final.T >= 4:
             y = clip_to_limits(d_joint.sample(n_samples, generator), lo, hi)
@@ -509,6 +610,14 @@ def joint_metrics(
         out["ee_variance_ratio_far"] = _ratio_far(var_ee, task_demos.variance, near_x, window_size)
         if out["ee_variance_ratio_far"] is None:
             warns.append("ee_variance_ratio_far is null: no time step is far from the obstacles")
+        out["ee_variance_ratio_distant"] = _ratio_distant(
+            var_ee,
+            task_demos.variance,
+            sdf(task_demos.mean),
+            extent,
+            "ee_variance_ratio_distant",
+            warns,
+        )
         if final.T >= 4:
             yx = task_demos.sample(n_samples, generator)
             out["ee_jerk_ratio"] = mean_squared_jerk(ee) / mean_squared_jerk(yx)
@@ -539,11 +648,12 @@ def joint_conditioned_metrics(
     Args:
         problem: the `JointSpaceProblem`.
         conditioned: p_g, the optimised joint-space ProMP conditioned on the goal (`ProMP`).
-        reference: the demos' joint-space ProMP conditioned on the same, or None.
+        reference: the demos' joint-space ProMP conditioned on the same, or None (then
+            ``kl_to_demos`` and ``jerk_ratio`` are null).
         goal: (dim,) the task-space goal [world units].
         T: time steps at which p_g is evaluated.
-        generator: randomness of the samples.
-        n_samples: samples drawn from p_g.
+        generator: randomness of the samples (p_g first, then the reference).
+        n_samples: samples drawn from p_g and from the reference.
         phase: phase at which the goal was observed.
     """
     from torch_demoopt.promp.pipeline import trajectory_gaussian
@@ -564,6 +674,14 @@ def joint_conditioned_metrics(
         ee_g, var_g = ee_z[1:], var_z[1:]
         g = torch.as_tensor(goal, dtype=ee_g.dtype, device=ee_g.device)
         start = problem.demos_task[:, 0].to(ee_z).mean(0)  # the demos' mean start
+        ref = None if reference is None else trajectory_gaussian(reference, T)
+        jerk = None
+        if ref is not None:
+            if T >= 4:
+                y = clip_to_limits(ref.sample(n_samples, generator), lo, hi)
+                jerk = mean_squared_jerk(q) / mean_squared_jerk(y)
+            else:
+                warns.append(f"jerk_ratio is null: T={T} < 4 has no third difference")
         out = {
             "collision_free_rate": robot_collision_free(q, spheres, sdf_base).double().mean(),
             "safety_free_rate": robot_collision_free(q, spheres, sdf_base, margin=eps)
@@ -572,7 +690,8 @@ def joint_conditioned_metrics(
             "joint_limit_rate": joint_limit_rate(q_raw, lo, hi),
             "ee_goal_error": (ee_g[0] - g).norm(),
             "ee_start_error": (ee_z[0] - start).norm(),
-            "kl_to_demos": None if reference is None else p.kl(trajectory_gaussian(reference, T)),
+            "kl_to_demos": None if ref is None else p.kl(ref),
+            "jerk_ratio": jerk,
             "end_std": var_g[0].sum().sqrt(),
         }
     return _finite_section(out, JOINT_CONDITIONED_KEYS, warns)

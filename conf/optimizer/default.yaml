@@ -3,7 +3,9 @@ defaults:
   - base_optimizer
   - _self_
 
-B: 1.0           # weight of KL(p || d)
+policy: deformation  # deformation (q = a smooth deformation of d, optim/deformation.py) |
+                     # gaussian (a full Gaussian per window, the seed's weighted ML update)
+B: 0.05          # weight of KL(p || d) (the seed's and the gaussian policy's runs used 1.0)
 epsilon: 2.0     # KL bound per window and iteration [nats]
 samples: 200     # rollouts per iteration
 iterations: 100  # iteration cap

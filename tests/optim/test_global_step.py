@@ -175,7 +175,7 @@ def test_without_obstacles_the_step_converges_to_the_demo_chain(demos):
 
 def test_reward_free_runs_take_the_shared_exact_step(demos):
     """No penalised rollout ever: both consensus kinds run the same global exact step."""
-    kw = dict(config=OptimizerConfig(iterations=8, samples=60))
+    kw = dict(config=OptimizerConfig(policy="gaussian", B=1.0, iterations=8, samples=60))
     runs = [
         optimize(
             demos,
@@ -208,7 +208,7 @@ def circle_runs(demos):
         kind: optimize(
             demos,
             reward,
-            OptimizerConfig(iterations=60, samples=100),
+            OptimizerConfig(policy="gaussian", B=1.0, iterations=60, samples=100),
             WindowConfig(size=str(SIZE), consensus=kind),
             generator=torch.Generator().manual_seed(0),
         )
@@ -253,7 +253,7 @@ def test_warm_start_with_global_consensus(demos, circle_runs):
         circle_reward(center + torch.tensor([0.3, 0.0], dtype=DT)),
         before=reward,
         eta=res.eta,
-        config=OptimizerConfig(samples=100, iterations=10),
+        config=OptimizerConfig(policy="gaussian", B=1.0, samples=100, iterations=10),
         window=window,
         generator=torch.Generator().manual_seed(3),
     )
@@ -273,7 +273,7 @@ def test_warm_start_with_global_consensus(demos, circle_runs):
     budget = optimize(
         demos,
         reward,
-        OptimizerConfig(samples=100, iterations=10),
+        OptimizerConfig(policy="gaussian", B=1.0, samples=100, iterations=10),
         window,
         init=res.final,
         eta_init=res.eta,
@@ -293,7 +293,7 @@ def test_float32_global_step_is_finite(demos):
     res = optimize(
         d32,
         reward32,
-        OptimizerConfig(iterations=4, samples=60),
+        OptimizerConfig(policy="gaussian", B=1.0, iterations=4, samples=60),
         WindowConfig(size=str(SIZE), consensus="global"),
         generator=torch.Generator().manual_seed(0),
     )
@@ -318,12 +318,16 @@ def test_float32_global_step_is_finite(demos):
 def test_bad_consensus_parameters_raise(change, word):
     window = dataclasses.replace(WindowConfig(size="5"), **change)
     with pytest.raises(UserInputError, match=word):
-        validate(OptimizerConfig(samples=40), window, MergeConfig(), 21, 2)
+        validate(
+            OptimizerConfig(policy="gaussian", B=1.0, samples=40), window, MergeConfig(), 21, 2
+        )
 
 
 def test_amax_one_is_accepted():
     window = WindowConfig(size="5", consensus="global", amax=1)
-    layout = validate(OptimizerConfig(samples=40), window, MergeConfig(), 21, 2)
+    layout = validate(
+        OptimizerConfig(policy="gaussian", B=1.0, samples=40), window, MergeConfig(), 21, 2
+    )
     assert layout.W == 17
 
 

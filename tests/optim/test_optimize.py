@@ -43,7 +43,7 @@ def test_no_obstacle_recovers_the_demo_distribution(demos_2d):
     res = optimize(
         d,
         zero_reward,
-        OptimizerConfig(iterations=60, samples=60),
+        OptimizerConfig(policy="gaussian", B=1.0, iterations=60, samples=60),
         WindowConfig(size="21"),
         generator=torch.Generator().manual_seed(0),
     )
@@ -65,7 +65,7 @@ def test_no_obstacle_with_windows_converges_to_the_windowed_demo_distribution(de
     res = optimize(
         d,
         zero_reward,
-        OptimizerConfig(iterations=80, samples=60),
+        OptimizerConfig(policy="gaussian", B=1.0, iterations=80, samples=60),
         WindowConfig(size="5"),
         generator=torch.Generator().manual_seed(0),
     )
@@ -83,7 +83,7 @@ def test_runs_and_reports(demos_2d, coupled):
     res = optimize(
         d,
         circle_reward([5.0, 5.0], 1.0),
-        OptimizerConfig(iterations=5, samples=40),
+        OptimizerConfig(policy="gaussian", B=1.0, iterations=5, samples=40),
         WindowConfig(size="5", coupled=coupled),
         MergeConfig("chain"),
         generator=torch.Generator().manual_seed(0),
@@ -103,7 +103,7 @@ def test_coupled_windows_avoid_an_obstacle_on_the_demo_mean(demos_2d):
     res = optimize(
         d,
         reward,
-        OptimizerConfig(iterations=80, samples=150),
+        OptimizerConfig(policy="gaussian", B=1.0, iterations=80, samples=150),
         WindowConfig(size="7"),
         generator=torch.Generator().manual_seed(0),
     )
@@ -117,7 +117,10 @@ def test_coupled_windows_avoid_an_obstacle_on_the_demo_mean(demos_2d):
 
 def test_same_seed_same_result(demos_2d):
     d = fit_trajectory_gaussian(demos_2d)
-    kw = dict(config=OptimizerConfig(iterations=4, samples=40), window=WindowConfig(size="5"))
+    kw = dict(
+        config=OptimizerConfig(policy="gaussian", B=1.0, iterations=4, samples=40),
+        window=WindowConfig(size="5"),
+    )
     a = optimize(
         d, circle_reward([5.0, 5.0], 1.0), generator=torch.Generator().manual_seed(7), **kw
     )
@@ -130,19 +133,39 @@ def test_same_seed_same_result(demos_2d):
 @pytest.mark.parametrize(
     "config,window,merge",
     [
-        (OptimizerConfig(B=-1.0), WindowConfig(), MergeConfig()),
-        (OptimizerConfig(epsilon=0.0), WindowConfig(), MergeConfig()),
-        (OptimizerConfig(samples=10), WindowConfig(size="5"), MergeConfig()),
-        (OptimizerConfig(), WindowConfig(size="100"), MergeConfig()),
-        (OptimizerConfig(), WindowConfig(size="1"), MergeConfig()),
-        (OptimizerConfig(), WindowConfig(size="5"), MergeConfig(kind="bogus")),
-        (OptimizerConfig(iterations=0), WindowConfig(size="5"), MergeConfig()),
-        (OptimizerConfig(zeta=float("nan")), WindowConfig(size="5"), MergeConfig()),
+        (OptimizerConfig(policy="gaussian", B=-1.0), WindowConfig(), MergeConfig()),
+        (OptimizerConfig(policy="gaussian", B=1.0, epsilon=0.0), WindowConfig(), MergeConfig()),
+        (
+            OptimizerConfig(policy="gaussian", B=1.0, samples=10),
+            WindowConfig(size="5"),
+            MergeConfig(),
+        ),
+        (OptimizerConfig(policy="gaussian", B=1.0), WindowConfig(size="100"), MergeConfig()),
+        (OptimizerConfig(policy="gaussian", B=1.0), WindowConfig(size="1"), MergeConfig()),
+        (
+            OptimizerConfig(policy="gaussian", B=1.0),
+            WindowConfig(size="5"),
+            MergeConfig(kind="bogus"),
+        ),
+        (
+            OptimizerConfig(policy="gaussian", B=1.0, iterations=0),
+            WindowConfig(size="5"),
+            MergeConfig(),
+        ),
+        (
+            OptimizerConfig(policy="gaussian", zeta=float("nan")),
+            WindowConfig(size="5"),
+            MergeConfig(),
+        ),
         (OptimizerConfig(tol=float("inf")), WindowConfig(size="5"), MergeConfig()),
         (OptimizerConfig(tol=float("nan")), WindowConfig(size="5"), MergeConfig()),
-        (OptimizerConfig(), WindowConfig(size="5"), MergeConfig(kind="blend", mismatch=-1.0)),
         (
-            OptimizerConfig(),
+            OptimizerConfig(policy="gaussian", B=1.0),
+            WindowConfig(size="5"),
+            MergeConfig(kind="blend", mismatch=-1.0),
+        ),
+        (
+            OptimizerConfig(policy="gaussian", B=1.0),
             WindowConfig(size="5"),
             MergeConfig(kind="blend", mismatch=float("nan")),
         ),
@@ -194,7 +217,12 @@ def test_wrong_arguments_are_named_before_any_work(demos_2d, case, match):
 
 def test_a_result_prints_in_one_line(demos_2d):
     d = fit_trajectory_gaussian(demos_2d)
-    res = optimize(d, zero_reward, OptimizerConfig(iterations=2, samples=40), WindowConfig("5"))
+    res = optimize(
+        d,
+        zero_reward,
+        OptimizerConfig(policy="gaussian", B=1.0, iterations=2, samples=40),
+        WindowConfig("5"),
+    )
     text = repr(res)
     assert len(text) < 200 and "\n" not in text
     assert f"iterations={res.iterations}" in text and "status=" in text
@@ -206,7 +234,7 @@ def test_one_dimensional_demos_work():
     res = optimize(
         d,
         zero_reward,
-        OptimizerConfig(iterations=5, samples=20),
+        OptimizerConfig(policy="gaussian", B=1.0, iterations=5, samples=20),
         WindowConfig(size="3/15"),
         generator=torch.Generator().manual_seed(0),
     )
@@ -227,7 +255,7 @@ def test_project_hook_keeps_every_rollout_feasible(demos_2d):
     res = optimize(
         d,
         reward,
-        OptimizerConfig(iterations=5, samples=40),
+        OptimizerConfig(policy="gaussian", B=1.0, iterations=5, samples=40),
         WindowConfig(size="5"),
         generator=torch.Generator().manual_seed(0),
         project=clip,
@@ -244,7 +272,7 @@ def test_an_unavoidable_obstacle_ends_infeasible(demos_2d):
         res = optimize(
             d,
             circle_reward([5.0, 2.0], 100.0),
-            OptimizerConfig(iterations=5, samples=40),
+            OptimizerConfig(policy="gaussian", B=1.0, iterations=5, samples=40),
             WindowConfig(size="5"),
             generator=torch.Generator().manual_seed(0),
         )
@@ -256,7 +284,7 @@ def test_an_unavoidable_obstacle_ends_infeasible(demos_2d):
         ok = optimize(
             d,
             zero_reward,
-            OptimizerConfig(iterations=5, samples=40),
+            OptimizerConfig(policy="gaussian", B=1.0, iterations=5, samples=40),
             WindowConfig(size="5"),
             generator=torch.Generator().manual_seed(0),
         )
@@ -276,7 +304,7 @@ def test_an_infeasible_run_returns_the_best_distribution_found(demos_2d):
         res = optimize(
             d,
             worsening,
-            OptimizerConfig(iterations=6, samples=40),
+            OptimizerConfig(policy="gaussian", B=1.0, iterations=6, samples=40),
             WindowConfig(size="5"),
             generator=torch.Generator().manual_seed(0),
         )

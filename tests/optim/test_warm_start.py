@@ -18,7 +18,7 @@ from torch_demoopt.optim.windows import Windows
 DT = torch.float64
 T = 25
 WINDOW = WindowConfig(size="5")
-CONFIG = OptimizerConfig(samples=80, iterations=40)
+CONFIG = OptimizerConfig(policy="gaussian", B=1.0, samples=80, iterations=40)
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +60,7 @@ def test_reoptimising_everything_on_an_unchanged_scene_stays_within_sampling_noi
         reward,
         before=reward,
         eta=res.eta,
-        config=OptimizerConfig(samples=80, iterations=10),
+        config=OptimizerConfig(policy="gaussian", B=1.0, samples=80, iterations=10),
         window=WINDOW,
         warm=WarmStartConfig(reoptimize="all"),
         generator=torch.Generator().manual_seed(2),
@@ -81,7 +81,7 @@ def test_windows_a_move_does_not_reach_are_reused_exactly(demos, converged):
         moved_reward,
         before=reward,
         eta=res.eta,
-        config=OptimizerConfig(samples=80, iterations=10),
+        config=OptimizerConfig(policy="gaussian", B=1.0, samples=80, iterations=10),
         window=WINDOW,
         generator=torch.Generator().manual_seed(3),
     )

@@ -248,3 +248,7 @@ def test_constructor_rejects_bad_values():
     grid = GridSDF(torch.zeros(2, 2), (0.0, 0.0), (1.0, 1.0))
     with pytest.raises(ValueError, match="2-D"):
         grid(torch.zeros(3, 3))
+    # a NaN query raises instead of reaching grid_sample (which can crash the process)
+    for bad in (math.nan, math.inf):
+        with pytest.raises(FloatingPointError, match="NaN or inf"):
+            grid(torch.tensor([[0.5, bad]]))

@@ -142,7 +142,7 @@ def test_optimisation_through_the_problem(planar_problem):
     res = optimize(
         prob.demo_dist,
         prob.reward_fn,
-        OptimizerConfig(iterations=30, samples=100, tol=0.0),
+        OptimizerConfig(policy="gaussian", B=1.0, iterations=30, samples=100, tol=0.0),
         generator=g,
     )
     after = prob.evaluate(res.final, 500, g)

@@ -5,12 +5,12 @@ or a value of the wrong type (``optimizer.B=abc``) fails when Hydra composes the
 before anything runs. The values live in ``conf/<group>/<name>.yaml``, each starting with
 ``defaults: [base_<group>, _self_]`` so that the YAML is checked against the schema.
 
-The groups ``optimizer``, ``window``, ``merge`` and ``promp`` and the key ``stomp`` reuse
-the library's own dataclasses (`OptimizerConfig`, `WindowConfig`, `MergeConfig`,
-`ProMPConfig`, `StompConfig`) and ``task.regularization`` reuses `Regularization`:
-`OmegaConf.to_object` of a composed config hands the library exactly the objects it takes,
-and a new library parameter is a new config key without any glue code. ``robot`` is this
-module's `RobotConfig` (tasks/joint.py reads it).
+The groups ``optimizer``, ``window``, ``merge`` and ``promp`` and the keys ``stomp`` and
+``cpmp`` reuse the library's own dataclasses (`OptimizerConfig`, `WindowConfig`,
+`MergeConfig`, `ProMPConfig`, `StompConfig`, `CPMPConfig`) and ``task.regularization``
+reuses `Regularization`: `OmegaConf.to_object` of a composed config hands the library
+exactly the objects it takes, and a new library parameter is a new config key without any
+glue code. ``robot`` is this module's `RobotConfig` (tasks/joint.py reads it).
 
 Values are checked by the code that uses them (the library raises `UserInputError` naming
 the key), not here: the schema fixes names and types, the library fixes ranges.
@@ -27,6 +27,7 @@ from typing import Any, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
+from torch_demoopt.baselines.cpmp import CPMPConfig
 from torch_demoopt.baselines.stomp import StompConfig
 from torch_demoopt.distributions.fit import Regularization
 from torch_demoopt.errors import UserInputError
@@ -35,6 +36,7 @@ from torch_demoopt.optim.warm_start import WarmStartConfig
 from torch_demoopt.promp.pipeline import ProMPConfig
 
 __all__ = [
+    "CPMPConfig",
     "DEVICES",
     "DTYPES",
     "Config",
@@ -58,7 +60,7 @@ DTYPES = ("float64", "float32")
 DEVICES = ("cpu", "cuda", "auto")
 ROBOTS = ("none", "planar_2link", "kuka_iiwa14", "urdf")
 SPACES = ("task", "joint")
-METHODS = ("reps", "stomp")
+METHODS = ("reps", "stomp", "cpmp")
 
 
 @dataclass
@@ -254,8 +256,11 @@ class Config:
         robot the result is mapped to joints by IK afterwards, seed Fig. 3.18) or "joint"
         (IK of the demos first, optimisation of joint trajectories with whole-arm
         collision, seed Fig. 3.19; needs a robot).
-    method: "reps" (this method) or "stomp" (the baseline, with `stomp`).
+    method: "reps" (this method), "stomp" or "cpmp" (the baselines, with `stomp` / `cpmp`;
+        task space only, no robot, no warm start).
     stomp: STOMP's parameters (`StompConfig`, baselines/stomp.py), used by method=stomp.
+    cpmp: Constrained ProMP's parameters (`CPMPConfig`, baselines/cpmp.py), used by
+        method=cpmp (tasks/cpmp_run.py).
     seed: seeds the torch.Generator of the run (optimisation, metrics, figures).
     init: a previous run's ``result.pt`` to warm-start from (optim/warm_start.py): its
         distribution and dual variables are the start, and only the windows whose expected
@@ -277,6 +282,7 @@ class Config:
     space: str = "task"
     method: str = "reps"
     stomp: StompConfig = field(default_factory=StompConfig)
+    cpmp: CPMPConfig = field(default_factory=CPMPConfig)
     seed: int = 0
     init: Optional[str] = None  # noqa: UP045
     warm_start: WarmStartConfig = field(default_factory=WarmStartConfig)

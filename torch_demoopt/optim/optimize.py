@@ -54,6 +54,7 @@ from torch_demoopt.distributions.fit import uncorrelated_start
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.optim.coupling import shared_weights
+from torch_demoopt.optim.deformation import optimize_deformation
 from torch_demoopt.optim.global_step import GlobalConsensus
 from torch_demoopt.optim.merge import MERGES, MergeInfo, average_merge, chain_merge, merge_windows
 from torch_demoopt.optim.reps import DemoTarget, reps_step
@@ -86,19 +87,27 @@ class OptimizerConfig:
     zeta: exploration added to diag(Sigma_D) at the start, relative to the data variance.
     tol: the run counts as converged when the mean expected reward and the mean KL to the
         demos over the last `patience` iterations both differ from the block before by at
-        most this fraction (of their size, floor 1).
+        most this fraction (of their size, floor 1); with policy=deformation also when
+        they differ by at most two standard errors of their noise; 0: never converged.
     patience: block length for the convergence test.
+    zeta: gaussian policy only (the deformation starts at d itself).
+    policy: "deformation" (the default: q is a smooth deformation of d and the seed's
+        problem 3.3 is solved inside that family, `optim.deformation`) or "gaussian" (a
+        full trajectory Gaussian per window, the seed's weighted ML update, eqs. 3.21-3.23,
+        with the coupled or independent windows and merges below).
     """
 
-    B: float = 1.0
+    B: float = 0.05
     epsilon: float = 2.0
     samples: int = 200
     iterations: int = 100
     zeta: float = 0.1
     tol: float = 1e-3
     patience: int = 10
+    policy: str = "deformation"
 
 
+POLICIES = ("gaussian", "deformation")
 CONSENSUS = ("average", "global")
 
 
@@ -189,6 +198,10 @@ def validate(
             f"optimizer.patience={config.patience} must be >= 1 and optimizer.tol={config.tol} "
             "a finite number >= 0 (0: never converged, run all iterations)"
         )
+    if config.policy not in POLICIES:
+        raise UserInputError(
+            f"optimizer.policy={config.policy!r} is unknown; choose one of {list(POLICIES)}"
+        )
     windows = Windows.build(T, window.size, window.stride)
     if window.consensus == "auto":
         raise UserInputError(
@@ -218,7 +231,9 @@ def validate(
             f"per iteration with window.consensus=global (default 0.01; 1: no cap)"
         )
     dim = windows.size * D
-    if config.samples <= dim:
+    if config.policy == "deformation" and config.samples < 2:
+        raise UserInputError(f"optimizer.samples={config.samples} must be >= 2")
+    if config.policy == "gaussian" and config.samples <= dim:
         raise UserInputError(
             f"optimizer.samples={config.samples} must exceed the window dimension "
             f"{windows.size} steps x {D} DoF = {dim}, or the covariance update is singular"
@@ -261,7 +276,10 @@ def optimize(
             r != 0 marks a penalised step (the active coordinates, the coupling, status
             "infeasible"; a warning says so when no step is ever zero). It is called with
             whole trajectories (T' = T) in coupled mode, also for (G, T, D) probes of the
-            coupling, and with (W*N, S, D) windows in independent mode.
+            coupling, and with (W*N, S, D) windows in independent mode; with
+            policy=deformation on the (N, T', D) steps an update moves, and it must be
+            differentiable by autograd (a reward that needs whole trajectories sets an
+            attribute ``pointwise = False``).
         config, window, merge: parameters (defaults: the dataclass defaults).
         generator: randomness of the rollouts.
         init: starting policy; default: demo mean with diag(Sigma_D) + zeta (seed 3.1.3).
@@ -289,6 +307,22 @@ def optimize(
     W, S, N = windows.W, windows.size, config.samples  # noqa: N806
     m = S * D
     start_time = time.perf_counter()
+    if config.policy == "deformation":
+        return _optimize_deformation(
+            demos,
+            reward_fn,
+            config,
+            windows,
+            generator,
+            init,
+            callback,
+            progress,
+            project,
+            eta_init,
+            reoptimize,
+            time_budget,
+            start_time,
+        )
 
     q0 = init if init is not None else uncorrelated_start(demos, config.zeta)
     d_w = demos.windows(windows.starts.to(demos.mean.device), S)
@@ -426,16 +460,7 @@ def optimize(
             # rollouts without any penalty (every per-step reward zero)
             "reward/free_fraction": float((r == 0).all(-1).double().mean()),
         }
-        for k, v in stats.items():
-            hist[k].append(v)
-        if not all(math.isfinite(v) for v in stats.values()):
-            raise FloatingPointError(
-                f"non-finite optimisation statistics at iteration {it}: {stats}"
-            )
-        if callback is not None:
-            callback(it, stats, x)
-        if progress:
-            bar.set_postfix(reward=f"{stats['reward/mean']:.3g}", kl=f"{stats['kl/demos']:.3g}")
+        record_iteration(hist, stats, it, x, callback, bar if progress else None)
         if _converged(hist, config.patience, config.tol):
             status = "converged"
             break
@@ -478,6 +503,65 @@ def optimize(
         merge=merge_info,
         eta=eta,
         reoptimized=None if keep is None else ~keep,
+    )
+
+
+def _optimize_deformation(
+    demos,
+    reward_fn,
+    config,
+    windows,
+    generator,
+    init,
+    callback,
+    progress,
+    project,
+    eta_init,
+    reoptimize,
+    time_budget,
+    start_time,
+) -> OptimizationResult:
+    """optimizer.policy=deformation (`optim.deformation`), wrapped as an OptimizationResult:
+    `windows` are the final distribution's windows, `merge.kind` is "deformation"."""
+    if init is not None and not (
+        init is demos
+        or (torch.equal(init.mean, demos.mean) and torch.equal(init.covariance, demos.covariance))
+    ):
+        raise UserInputError(
+            "init (a warm start) is not supported with optimizer.policy=deformation yet: its "
+            "policy always starts at the demonstrations' d; use optimizer.policy=gaussian"
+        )
+    for value, name in ((eta_init, "eta_init"), (reoptimize, "reoptimize")):
+        if value is not None:
+            raise UserInputError(
+                f"{name} (a warm start) is not supported with optimizer.policy=deformation "
+                "yet; use optimizer.policy=gaussian"
+            )
+    theta, family, hist, status, iterations = optimize_deformation(
+        demos,
+        reward_fn,
+        config,
+        windows.size,
+        generator,
+        callback,
+        progress,
+        project,
+        time_budget,
+    )
+    final = _ordinary(family.gaussian(theta))
+    starts = windows.starts.to(demos.mean.device)
+    return OptimizationResult(
+        final=final,
+        demos=demos,
+        initial=demos,
+        windows=final.windows(starts, windows.size),
+        window_starts=windows.starts,
+        history={k: torch.tensor(v, dtype=torch.float64) for k, v in hist.items()},
+        status=status,
+        iterations=iterations,
+        seconds=time.perf_counter() - start_time,
+        merge=MergeInfo("deformation"),
+        eta=None,
     )
 
 
@@ -593,6 +677,19 @@ def _unchanged_result(demos, q0, q_w, windows, eta, start_time) -> OptimizationR
         eta=eta,
         reoptimized=torch.zeros(windows.W, dtype=torch.bool, device=q0.mean.device),
     )
+
+
+def record_iteration(hist, stats: dict, it: int, x: Tensor, callback, bar) -> None:
+    """Append one iteration's statistics to `hist` (refusing NaN/inf), then report them to
+    the callback and the progress bar (None: no bar)."""
+    for k, v in stats.items():
+        hist[k].append(v)
+    if not all(math.isfinite(v) for v in stats.values()):
+        raise FloatingPointError(f"non-finite optimisation statistics at iteration {it}: {stats}")
+    if callback is not None:
+        callback(it, stats, x)
+    if bar is not None:
+        bar.set_postfix(reward=f"{stats['reward/mean']:.3g}", kl=f"{stats['kl/demos']:.3g}")
 
 
 def _check_reward(r: Tensor, shape: tuple[int, int]) -> None:

@@ -172,7 +172,12 @@ def solve_ik(
         if target_rot is not None:
             J = torch.cat([J[:, :3], orientation_weight * J[:, 3:]], dim=1)
         for _ in range(2):  # the second pass drops joints pushed against a limit
-            A = J @ J.transpose(-1, -2) + (lam**2)[:, None, None] * eye  # (B, m, m)
+            JJ = J @ J.transpose(-1, -2)  # (B, m, m)
+            # lam^2 >= 1e-18 vanishes against J J^T of order 1 when joints at their limits
+            # leave J rank-deficient (measured: a sample of d in setting A made the solve
+            # singular); a floor relative to J J^T's scale keeps A invertible
+            floor = 1e-12 * JJ.diagonal(dim1=-2, dim2=-1).mean(-1).clamp_min(1e-30)
+            A = JJ + (lam**2 + floor)[:, None, None] * eye  # (B, m, m)
             dq = (J.transpose(-1, -2) @ torch.linalg.solve(A, e.unsqueeze(-1))).squeeze(-1)
             blocked = ((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0))  # (B, D)
             if not bool(blocked.any()):

@@ -188,6 +188,10 @@ class GridSDF:
             )
         batch = points.shape[:-1]
         p = points.reshape(-1, self.dim).to(dtype=self.dtype, device=self.device)  # (P, dim)
+        if not bool(torch.isfinite(p).all()):
+            # grid_sample indexes memory from the coordinates: a NaN there can crash the
+            # process instead of raising
+            raise FloatingPointError("GridSDF was asked for the distance of NaN or inf points")
         inside = torch.clamp(p, self.lower, self.upper)  # (P, dim)
         # (P,) distance to the box, 0 inside it (points rarely leave it: skip the norm then)
         beyond = None if torch.equal(p, inside) else torch.linalg.vector_norm(p - inside, dim=-1)

@@ -359,6 +359,8 @@ class JointTask:
     def _reward_with_goal(self, u: Tensor) -> Tensor:
         return self.joint.reward_fn(u) + self.goal(self.joint.to_joint(u))
 
+    _reward_with_goal.pointwise = False  # the goal term knows absolute time
+
     @property
     def project(self):
         return self.joint.project
@@ -624,6 +626,8 @@ def refine_conditioned(cfg, jt: JointTask, conditioned, goal: Tensor, generator=
 
     def reward(u: Tensor) -> Tensor:
         return prob.reward_fn(u) + term(prob.to_joint(u))
+
+    reward.pointwise = False  # the goal term knows the last step: whole trajectories only
 
     if generator is None:
         generator = torch.Generator(device=p_u.mean.device).manual_seed(cfg.seed)

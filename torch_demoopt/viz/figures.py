@@ -2,7 +2,12 @@
 
 The figures of the seed's evaluation (e.g. Figs. 3.7-3.16): mean +- 2 sigma per degree of
 freedom of the demonstration, initial and optimised distributions, and samples of the
-optimised distribution in the workspace with the obstacles and their safety margin.
+optimised distribution in the workspace with the obstacles and their safety margin. The
+samples figure of `make_figures` draws, beside them and on the same axes, the
+demonstrations with as many samples of the demo distribution d, and its title gives the
+jerk ratio (samples of q over samples of d, metrics.json's ``jerk_ratio`` estimated from the
+drawn samples, so it differs from the file's 1000-sample value by sampling noise) and
+KL(q || d) (exact, as in metrics.json).
 
 With a ProMP stage (tasks with goals, seed chapter 4) two more, like Figs. 4.10-4.24:
 `plot_promp_dofs`, mean +- 2 sigma per DoF of the demonstrations' ProMP (red), the
@@ -64,10 +69,10 @@ JOINT_FIGURE_NAMES = ("demos", "dofs", "ee_paths", "curves")
 _BLUES = ("tab:blue", "navy", "deepskyblue", "slateblue", "steelblue", "darkcyan")
 
 
-def _figure(nrows: int = 1, ncols: int = 1, size=(6.0, 4.5)):
+def _figure(nrows: int = 1, ncols: int = 1, size=(6.0, 4.5), **subplots):
     fig = Figure(figsize=size, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(nrows, ncols, squeeze=False)
+    axes = fig.subplots(nrows, ncols, squeeze=False, **subplots)
     return fig, axes
 
 
@@ -199,6 +204,47 @@ def plot_dofs(
     return fig
 
 
+def _hits(samples: Tensor, sdf, hit) -> np.ndarray | None:
+    """(n,) numpy bool: the given `hit`, else sdf <= 0 at some step, else None."""
+    if hit is not None:
+        return _np(torch.as_tensor(hit).double()) > 0.5
+    if sdf is not None:
+        with torch.no_grad():
+            return _np((sdf(samples) <= 0).any(-1).double()) > 0.5
+    return None
+
+
+def _sample_lines(ax, x: np.ndarray, hit, color, alpha: float, name: str) -> None:
+    """(n, T, >=2) paths in the plane; red where `hit`; one legend entry per colour."""
+    labelled = set()
+    for i in range(x.shape[0]):
+        touching = hit is not None and bool(hit[i])
+        lab = f"{name}, touching" if touching else name
+        ax.plot(
+            x[i, :, 0],
+            x[i, :, 1],
+            color="tab:red" if touching else color,
+            alpha=alpha,
+            lw=0.8,
+            label=None if lab in labelled else lab,
+        )
+        labelled.add(lab)
+
+
+def _comparison_line(samples, reference, ref_name: str, dist, demo_dist) -> str:
+    """The title line 'jerk ratio q/d = .., KL(q‖d) = .. nats' of what is given, or ""."""
+    from torch_demoopt.metrics import mean_squared_jerk
+
+    parts = []
+    with torch.no_grad():
+        if reference is not None and samples.shape[1] >= 4 and reference.shape[1] >= 4:
+            r = mean_squared_jerk(samples) / mean_squared_jerk(reference.to(samples))
+            parts.append(f"jerk ratio q/{ref_name} = {float(r):.3g}")
+        if dist is not None and demo_dist is not None:
+            parts.append(f"KL(q‖d) = {float(dist.kl(demo_dist)):.4g} nats")
+    return ", ".join(parts)
+
+
 def plot_samples(
     samples: Tensor,
     scene=None,
@@ -206,53 +252,116 @@ def plot_samples(
     sdf: Callable[[Tensor], Tensor] | None = None,
     demo_mean: Tensor | None = None,
     hit: Tensor | None = None,
+    *,
+    demos: Tensor | None = None,
+    demo_samples: Tensor | None = None,
+    dist: TrajectoryGaussian | None = None,
+    demo_dist: TrajectoryGaussian | None = None,
+    units: str = "",
+    dof_names=None,
 ) -> Figure:
-    """Samples of a distribution with the obstacles (plane view for D = 2, 3).
+    """Samples of a distribution with the obstacles (plane view for D = 2, 3), optionally
+    beside the demonstrations at the same scale.
 
     Args:
-        samples: (n, T, D) trajectories [world units].
+        samples: (n, T, D) trajectories of q [world units].
         scene: optional `Scene`, drawn with its safety margin.
         mean: optional (T, D) mean drawn on top.
         sdf: optional distance field; samples that touch an obstacle (sdf <= 0 at some
-            step) are drawn red and counted in the title.
+            step) are drawn red and counted in the title (q's and d's samples alike).
         demo_mean: optional (T, D) demo mean, dashed.
         hit: optional (n,) bool, which samples collide, in place of the sdf test (e.g. the
             whole arm of a robot whose end effector these samples are).
+        demos: optional (K, T, D) demonstrations, black lines in a "demonstrations" panel
+            left of the samples, on shared axes (for D not 2 or 3: behind the samples).
+        demo_samples: optional (n', T, D) samples of the demo distribution d, grey in the
+            same panel; the jerk ratio of the title is of `samples` over these (over
+            `demos` when only those are given).
+        dist, demo_dist: optional q and d as trajectory Gaussians; with both, the title
+            gives KL(q || d) [nats].
+        units: unit of the positions, in the axis labels.
+        dof_names: D axis names (default x, y, z in the plane, else dof 0 ..).
     """
     x = _np(samples)
     n, T, D = x.shape  # noqa: N806
-    if hit is not None:
-        hit = _np(torch.as_tensor(hit).double()) > 0.5
-    elif sdf is not None:
-        with torch.no_grad():
-            hit = _np((sdf(samples) <= 0).any(-1).double()) > 0.5  # (n,)
+    hit = _hits(samples, sdf, hit)
     colors = ["tab:red" if hit is not None and hit[i] else "tab:blue" for i in range(n)]
+    reference = demo_samples if demo_samples is not None else demos
+    ref_hit = None if demo_samples is None or sdf is None else _hits(demo_samples, sdf, None)
+    beside = reference is not None
+    names = dof_names if dof_names else (("x", "y", "z")[:D] if _is_plane(D) else None)
+    labels = _dof_labels(D, names, units)
     if _is_plane(D):
-        fig, axes = _figure()
-        ax = axes[0, 0]
-        for i in range(n):
-            ax.plot(x[i, :, 0], x[i, :, 1], color=colors[i], alpha=0.25, lw=0.8)
-        if demo_mean is not None:
-            m = _np(demo_mean)
-            ax.plot(m[:, 0], m[:, 1], "k--", lw=1.5, label="demo mean")
-        if mean is not None:
-            m = _np(mean)
-            ax.plot(m[:, 0], m[:, 1], color="navy", lw=2.0, label="mean")
-        draw_obstacles(ax, scene)
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("x")
-        ax.set_ylabel("y")
-        ax.legend(fontsize="x-small")
+        if beside:
+            fig, axes = _figure(1, 2, size=(10.0, 5.2), sharex=True, sharey=True)
+            ref_ax, ax = axes[0, 0], axes[0, 1]
+        else:
+            fig, axes = _figure()
+            ref_ax, ax = None, axes[0, 0]
+        _sample_lines(ax, x, hit, "tab:blue", 0.25, "sample of q")
+        if ref_ax is not None:
+            if demo_samples is not None:
+                _sample_lines(ref_ax, _np(demo_samples), ref_hit, "0.55", 0.3, "sample of d")
+            if demos is not None:
+                z = _np(demos)
+                for k in range(z.shape[0]):
+                    lab = "demonstration" if k == 0 else None
+                    ref_ax.plot(z[k, :, 0], z[k, :, 1], color="k", lw=1.0, label=lab)
+        for a in (ax, ref_ax):
+            if a is None:
+                continue
+            if demo_mean is not None:
+                m = _np(demo_mean)
+                a.plot(m[:, 0], m[:, 1], "k--", lw=1.5, label="demo mean")
+            if a is ax and mean is not None:
+                m = _np(mean)
+                ax.plot(m[:, 0], m[:, 1], color="navy", lw=2.0, label="optimised mean")
+            draw_obstacles(a, scene)
+            a.set_xlabel(labels[0])
+            a.set_ylabel(labels[1])
+            a.legend(fontsize="x-small")
+        if ref_ax is None:
+            ax.set_aspect("equal", adjustable="datalim")
+        else:
+            # "datalim" is refused for axes shared in x and y; "box" keeps both equal
+            ax.set_aspect("equal", adjustable="box")
+            ref_ax.set_aspect("equal", adjustable="box")
+            k = "" if demos is None else f"{demos.shape[0]} demonstrations"
+            if demo_samples is not None:
+                nd = f"{demo_samples.shape[0]} samples of d"
+                if ref_hit is not None:
+                    nd += f" ({int(ref_hit.sum())} touching)"
+                k = f"{k} + {nd}" if k else nd
+            ref_ax.set_title(f"demos: {k}", fontsize="medium")
+            touching = "" if hit is None else f" ({int(hit.sum())} touching)"
+            ax.set_title(f"optimised: {n} samples of q{touching}", fontsize="medium")
     else:
         fig, axes = _figure(D, 1, size=(6.0, 2.0 * D))
         for d in range(D):
+            if demo_samples is not None:
+                y = _np(demo_samples)
+                for i in range(y.shape[0]):
+                    axes[d, 0].plot(range(T), y[i, :, d], color="0.55", alpha=0.3, lw=0.8)
+            if demos is not None:
+                z = _np(demos)
+                for k in range(z.shape[0]):
+                    axes[d, 0].plot(range(z.shape[1]), z[k, :, d], color="k", lw=1.0)
             for i in range(n):
                 axes[d, 0].plot(range(T), x[i, :, d], color=colors[i], alpha=0.25, lw=0.8)
+            if units or dof_names:
+                axes[d, 0].set_ylabel(labels[d])
         axes[-1, 0].set_xlabel("time step")
-    title = f"{n} samples"
+    title = f"{n} samples" + (" of q" if beside else "")
     if hit is not None:
         title += f", {int(hit.sum())} touching an obstacle (red)"
-    fig.suptitle(title)
+    if beside and not _is_plane(D):
+        title += " (blue); demonstrations black" + (
+            ", samples of d grey" if demo_samples is not None else ""
+        )
+    line = _comparison_line(
+        samples, reference, "d" if demo_samples is not None else "demos", dist, demo_dist
+    )
+    fig.suptitle(f"{title}\n{line}" if line else title)
     return fig
 
 
@@ -274,7 +383,14 @@ def plot_curves(history: Mapping[str, Tensor]) -> Figure:
     return fig
 
 
-def make_figures(demos, result, scene=None, samples: Tensor | None = None, sdf=None) -> dict:
+def make_figures(
+    demos,
+    result,
+    scene=None,
+    samples: Tensor | None = None,
+    sdf=None,
+    demo_samples: Tensor | None = None,
+) -> dict:
     """The four figures of a run, keyed by `FIGURE_NAMES`.
 
     Args:
@@ -284,14 +400,32 @@ def make_figures(demos, result, scene=None, samples: Tensor | None = None, sdf=N
         samples: (n, T, D) samples of result.final for the samples figure (default: 100
             drawn with a fixed seed).
         sdf: optional distance field to mark colliding samples.
+        demo_samples: (n', T, D) samples of result.demos drawn beside them with the
+            demonstrations, and the denominator of the title's jerk ratio (default: as
+            many as `samples`, drawn with a fixed seed of their own).
     """
     if samples is None:
         g = torch.Generator(device=result.final.mean.device).manual_seed(0)
         samples = result.final.sample(100, g)
+    if demo_samples is None:
+        g = torch.Generator(device=result.demos.mean.device).manual_seed(1)
+        demo_samples = result.demos.sample(samples.shape[0], g)
     return {
         "demos": plot_demos(demos, scene),
         "dofs": plot_dofs(result.final, result.demos, result.initial, demos.dof_names, demos.units),
-        "samples": plot_samples(samples, scene, result.final.mean, sdf, result.demos.mean),
+        "samples": plot_samples(
+            samples,
+            scene,
+            result.final.mean,
+            sdf,
+            result.demos.mean,
+            demos=demos.positions,
+            demo_samples=demo_samples,
+            dist=result.final,
+            demo_dist=result.demos,
+            units=demos.units,
+            dof_names=demos.dof_names,
+        ),
         "curves": plot_curves(result.history),
     }
 

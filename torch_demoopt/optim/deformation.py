@@ -1,0 +1,345 @@
+"""The seed's problem 3.3 solved in a family of smooth deformations of d (policy=deformation).
+
+The seed's per-iteration problem (eq. 3.3) is
+
+    maximise E_p[R] - B KL(p || d)   subject to   KL(p || q) <= epsilon.
+
+The seed solves it over *all* distributions (eq. 3.7, p ∝ exp(R / (B + eta)) d^a q^(1-a))
+and then fits a Gaussian to the weighted samples by ML (eqs. 3.21-3.23). That fit is a
+moment match (an M-projection): it covers the mass of the weighted samples, so when they
+pass on both sides of an obstacle, or reach just past its margin, part of the fitted
+mass stays inside (measured: docs/design-notes.md, "The deformation family").
+
+Here p is searched *inside* a family whose members look like the demonstrations by
+construction, and problem 3.3 is solved there directly:
+
+    x = mu_D + delta(t) + a(t) * (x_d - mu_D),   x_d ~ d,
+
+with delta(t) = sigma_D sum_j phi_j(t) b_j, a mean shift (b in units of the demos' spread
+sigma_D per DoF, so runs in mm and in m are the same), and
+log a(t) = sum_j phi_j(t) min(c_j, 0), a per-DoF scale (<= 1) of the demos' own deviations.
+Each member is the push-forward of d by a smooth affine map, so its samples are the
+demos' samples bent smoothly: their correlations are d's, their jerk is d's up to the
+smooth fields, and wherever delta = 0 and a = 1 the marginals are d's exactly.
+theta = (b, c) has shape (2, J, D); theta = 0 is d itself, and the run starts there (no
+obstacle: d is returned exactly). a <= 1 means the deformation may narrow the demos'
+spread, never widen it: a wider spread is never what clears an obstacle, and without the
+bound the first updates of a run whose obstacle sits on the demo mean widen it on both
+sides instead of choosing one (measured, same section).
+
+**Windows are groups of basis functions.** phi_j(t) = (1 - s^2)^4 for |s| < 1,
+s = (t - t_j) / (sqrt(8) h): bumps of the shape of a Gaussian of std h, three times
+differentiable and exactly zero beyond their radius, spaced h = max(1, (S - 1) / 4) steps
+apart for window size S. An iteration optimises only the bumps whose centre lies within
+(S - 1) / 2 steps of a penalised step (and those an earlier iteration moved): the
+deformation is local to a window around each obstacle encounter, S sets how local, as in
+the seed (Figs. 3.11, 3.16), and steps outside the moved bumps keep d's distribution.
+``window.stride`` does not apply.
+
+**The update.** In the family, KL(q_theta || q_theta') and KL(q_theta || d) have closed
+forms (`SmoothDeformation.kl`), and E_q[R] is estimated from N rollouts reparameterised
+through the family (x_i = mu + delta + a u_i with u_i ~ d - mu_D drawn once per iteration,
+so the estimate is a smooth function of theta with exact gradients through the reward).
+The Lagrangian of problem 3.3 in the family,
+
+    L(theta) = mean_i R(x_i(theta)) - B KL(q_theta || d) - eta KL(q_theta || q),
+
+is maximised by L-BFGS over the free bumps. eta is the multiplier of the bound, as in the
+seed's dual; it is adapted between iterations (doubled when the bound had to be enforced,
+halved when a step used less than a quarter of it), and the bound itself is enforced
+exactly by shortening the step in theta until KL(q_new || q) <= epsilon. Maximising inside
+the family is mode-seeking (an I-projection): the result passes an obstacle on one side,
+without the side choice the weighted ML fit needs (optim/coupling.py). Each iterate fits
+its own N rollouts; the result is the average of the last ``patience`` iterates
+(Polyak-Ruppert averaging), and a run has converged when reward and KL no longer change
+beyond their noise (`_settled`) or by more than ``tol``.
+
+The reward must be differentiable with torch autograd (the obstacle rewards of costs/
+are) and pointwise in time: inside an update it is called on the steps the free bumps
+move only, (N, T', D). A reward that needs whole trajectories (one that knows absolute
+time, as the joint-space goal term) carries an attribute ``pointwise = False``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import torch
+from torch import Tensor
+from tqdm.auto import tqdm
+
+from torch_demoopt.distributions.gaussian import TrajectoryGaussian
+from torch_demoopt.errors import UserInputError
+
+__all__ = ["SmoothDeformation", "optimize_deformation"]
+
+# inner iterations per update: 10 and 40 gave the same results on the ten letter scenes
+# (docs/design-notes.md, "Deformation family"), 10 at a quarter of the time
+_LBFGS_ITERATIONS = 10
+_ETA_MIN = 1e-3  # below this (relative to B, floor 1e-3) eta is taken as 0
+
+
+class SmoothDeformation:
+    """The family x = mu_D + delta + a * (x_d - mu_D) over d, for window size S.
+
+    Args:
+        demos: d, mean (T, D), covariance (T*D, T*D) (time-major flattening).
+        window_size: S [steps] >= 2; sets the bumps' spacing and width (module docstring).
+    Attributes:
+        phi: (T, J) the bumps; centres: (J,) [steps]; reach: steps from a penalised step
+        within which a bump's centre is optimised.
+    """
+
+    def __init__(self, demos: TrajectoryGaussian, window_size: int):
+        self.demos = demos
+        T, D = demos.T, demos.D  # noqa: N806
+        dtype, device = demos.mean.dtype, demos.mean.device
+        spacing = max(1.0, (window_size - 1) / 4.0)
+        J = max(2, int(math.ceil((T - 1) / spacing)) + 1)  # noqa: N806
+        self.centres = torch.linspace(0.0, T - 1, J, dtype=dtype, device=device)
+        width = (T - 1) / (J - 1)
+        t = torch.arange(T, dtype=dtype, device=device)
+        # (1 - s^2)^4 on |s| < 1: the shape of a Gaussian of std `width` (1 - s^2 ~ e^-s^2
+        # for small s, so radius sqrt(8) width), three times differentiable, and exactly zero
+        # beyond its radius, so steps outside every moved bump keep d's distribution exactly
+        s = (t[:, None] - self.centres[None]) / (math.sqrt(8.0) * width)
+        self.phi = (1.0 - s.square()).clamp_min(0.0).pow(4)
+        self.reach = (window_size - 1) / 2.0
+        # b is in units of the demos' spread per DoF (std averaged over time), so theta and
+        # everything the inner solver sees are unit-free: mm and m give the same run
+        self.unit = demos.variance.mean(0).sqrt()  # (D,)
+        self.mu = demos.flat_mean  # (M,)
+        self.chol = demos.scale_tril  # (M, M)
+        self.precision = torch.cholesky_inverse(self.chol)
+        # tr(Sigma_2^-1 Sigma_1) for diagonal scalings r: r^T (P o Sigma) r
+        self._trace = self.precision * demos.covariance
+        self.T, self.D, self.J = T, D, J
+
+    def zeros(self) -> Tensor:
+        """(2, J, D) the parameters of d itself."""
+        return self.mu.new_zeros(2, self.J, self.D)
+
+    def fields(self, theta: Tensor) -> tuple[Tensor, Tensor]:
+        """(2, J, D) theta -> delta (M,) mean shift [demo units], log a (M,) log scales."""
+        delta = (self.phi @ theta[0] * self.unit).reshape(-1)
+        log_a = (self.phi @ theta[1].clamp(max=0.0)).reshape(-1)  # a <= 1: never wider
+        return delta, log_a
+
+    def apply(self, theta: Tensor, u: Tensor) -> Tensor:
+        """(N, M) deviations u = x_d - mu_D of samples of d -> (N, T, D) samples of q_theta."""
+        delta, log_a = self.fields(theta)
+        return (self.mu + delta + log_a.exp() * u).reshape(-1, self.T, self.D)
+
+    def sample_deviations(self, n: int, generator: torch.Generator | None) -> Tensor:
+        """(n, M) x_d - mu_D for n samples x_d of d."""
+        z = torch.randn(
+            n, self.mu.numel(), generator=generator, dtype=self.mu.dtype, device=self.mu.device
+        )
+        return z @ self.chol.T
+
+    def kl(self, theta1: Tensor, theta2: Tensor | None = None) -> Tensor:
+        """KL(q_theta1 || q_theta2) [nats], closed form; theta2=None: KL(q_theta1 || d)."""
+        d1, l1 = self.fields(theta1)
+        if theta2 is None:
+            d2, l2 = torch.zeros_like(d1), torch.zeros_like(l1)
+        else:
+            d2, l2 = self.fields(theta2)
+        r = (l1 - l2).exp()
+        shift = (d1 - d2) * (-l2).exp()
+        M = r.numel()  # noqa: N806
+        quad = shift @ (self.precision @ shift)
+        return 0.5 * (r @ (self._trace @ r) - M + quad) + (l2 - l1).sum()
+
+    def gaussian(self, theta: Tensor) -> TrajectoryGaussian:
+        """q_theta as a trajectory Gaussian: mean (T, D), covariance a Sigma_D a."""
+        delta, log_a = self.fields(theta.detach())
+        a = log_a.exp()
+        cov = a[:, None] * self.demos.covariance * a[None, :]
+        return TrajectoryGaussian.from_flat(self.mu + delta, cov, self.D)
+
+    def support(self, bumps: Tensor) -> Tensor:
+        """(J,) bool bumps -> (T,) bool the steps some of them move."""
+        return (self.phi[:, bumps] > 0).any(-1)
+
+    def local(self, active_t: Tensor) -> Tensor:
+        """(T,) bool penalised steps -> (J,) bool the bumps within reach of one."""
+        steps = torch.nonzero(active_t).reshape(-1).to(self.centres)
+        if steps.numel() == 0:
+            return torch.zeros(self.J, dtype=torch.bool, device=self.centres.device)
+        return (self.centres[:, None] - steps[None]).abs().amin(-1) <= self.reach
+
+
+def _maximise(
+    family: SmoothDeformation,
+    u: Tensor,
+    reward_fn: Callable[[Tensor], Tensor],
+    project: Callable[[Tensor], Tensor] | None,
+    theta0: Tensor,
+    free: Tensor,
+    B: float,  # noqa: N803
+    eta: float,
+) -> Tensor:
+    """argmax over the free entries of theta of the Lagrangian (module docstring)."""
+    index = free[None, :, None].expand_as(theta0)
+    start = theta0[index].clone()
+    if start.numel() == 0:
+        return theta0
+    v = start.clone().requires_grad_(True)
+    opt = torch.optim.LBFGS(
+        [v],
+        lr=1.0,
+        max_iter=_LBFGS_ITERATIONS,
+        tolerance_grad=1e-7,
+        tolerance_change=1e-9,
+        line_search_fn="strong_wolfe",
+    )
+
+    def full(values: Tensor) -> Tensor:
+        return theta0.masked_scatter(index, values)
+
+    # a pointwise reward is evaluated where v moves the rollouts only: the other steps'
+    # rewards do not depend on v (a reward that needs whole trajectories says so by a
+    # `pointwise = False` attribute)
+    moving = family.support(free)
+    steps = torch.nonzero(moving).reshape(-1)
+    if not getattr(reward_fn, "pointwise", True) or bool(moving.all()):
+        steps = slice(None)
+
+    def closure() -> Tensor:
+        opt.zero_grad()
+        theta = full(v)
+        x = family.apply(theta, u)[:, steps]
+        if project is not None:
+            x = project(x)
+        r = reward_fn(x)
+        if not r.requires_grad:
+            raise UserInputError(
+                "optimizer.policy=deformation needs a reward that torch autograd can "
+                "differentiate (the obstacle rewards of torch_demoopt.costs are); this "
+                "reward_fn returned a tensor without gradient: use optimizer.policy=gaussian"
+            )
+        loss = -r.sum(-1).mean() + B * family.kl(theta)
+        if eta > 0:
+            loss = loss + eta * family.kl(theta, theta0)
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    return full(v.detach())
+
+
+def optimize_deformation(
+    demos: TrajectoryGaussian,
+    reward_fn: Callable[[Tensor], Tensor],
+    config,
+    window_size: int,
+    generator: torch.Generator | None = None,
+    callback=None,
+    progress: bool = False,
+    project: Callable[[Tensor], Tensor] | None = None,
+    time_budget: float | None = None,
+):
+    """Optimise q_theta (module docstring); returns (theta, family, history, status, it).
+
+    Called by `optim.optimize.optimize` for ``config.policy == "deformation"``, which
+    wraps the result into an `OptimizationResult`.
+    """
+    from torch_demoopt.optim.optimize import (
+        HISTORY_TAGS,
+        _check_reward,
+        _converged,
+        record_iteration,
+    )
+
+    start_time = time.perf_counter()
+    family = SmoothDeformation(demos, window_size)
+    theta = family.zeros()
+    moved = torch.zeros(family.J, dtype=torch.bool, device=theta.device)
+    B, eps, N = float(config.B), float(config.epsilon), config.samples  # noqa: N806
+    eta = 1.0
+    eta_floor = _ETA_MIN * max(B, 1.0)
+    hist: dict[str, list[float]] = {k: [] for k in HISTORY_TAGS}
+    recent: list[Tensor] = []  # the last `patience` iterates, averaged at the end
+    best_reward, best_theta = -math.inf, theta
+    status, it, longest = "max_iterations", 0, 0.0
+    bar = tqdm(range(config.iterations), disable=not progress, desc="REPS", leave=False)
+    for it in bar:
+        iteration_start = time.perf_counter()
+        u = family.sample_deviations(N, generator)
+        with torch.no_grad():
+            x = family.apply(theta, u)
+            if project is not None:
+                x = project(x)
+            r = reward_fn(x)
+        _check_reward(r, (N, demos.T))
+        total_reward = float(r.sum(-1).mean())
+        if total_reward >= best_reward:
+            best_reward, best_theta = total_reward, theta
+        free = family.local((r != 0).any(0)) | moved
+        proposal = _maximise(family, u, reward_fn, project, theta, free, B, eta)
+        with torch.no_grad():
+            kl_step = float(family.kl(proposal, theta))
+            fraction = 1.0
+            while kl_step > eps and fraction > 1e-4:  # the bound, enforced exactly
+                fraction *= 0.5
+                kl_step = float(family.kl(theta + fraction * (proposal - theta), theta))
+            new = theta + fraction * (proposal - theta)
+            moved = moved | (new != theta).any(0).any(-1)
+            theta = new
+            kl_d = float(family.kl(theta))
+        recent = [*recent[-(config.patience - 1) :], theta] if config.patience > 1 else [theta]
+        if fraction < 1.0:
+            eta = max(2.0 * eta, eta_floor)
+        elif kl_step < eps / 4:
+            eta = eta / 2.0 if eta / 2.0 >= eta_floor else 0.0
+        stats = {
+            "reward/mean": total_reward,
+            "kl/demos": kl_d,
+            "reps/eta": eta,
+            "reps/ess": float(N),  # every rollout counts fully in this update
+            "reps/kl_step": kl_step,
+            "reps/step_fraction": fraction,
+            "reward/free_fraction": float((r == 0).all(-1).double().mean()),
+        }
+        record_iteration(hist, stats, it, x, callback, bar if progress else None)
+        # tol = 0 means: never converged, run every iteration
+        if config.tol > 0 and (
+            _converged(hist, config.patience, config.tol) or _settled(hist, config.patience)
+        ):
+            status = "converged"
+            break
+        if time_budget is not None:
+            now = time.perf_counter()
+            longest = max(longest, now - iteration_start)
+            if now + longest > start_time + time_budget:
+                status = "time_budget"
+                break
+    bar.close()
+    if max(hist["reward/free_fraction"][-config.patience :]) == 0.0:
+        status, theta = "infeasible", best_theta
+    elif status == "time_budget":
+        theta = best_theta
+    else:
+        # every iterate fits its own N rollouts; their average over the last block is the
+        # stochastic-approximation estimate of the optimum (Polyak-Ruppert averaging), with
+        # less of one sample set's noise
+        theta = torch.stack(recent).mean(0)
+    return theta, family, hist, status, it + 1
+
+
+def _settled(hist: dict[str, list[float]], patience: int) -> bool:
+    """Expected reward and KL to d no longer change beyond their noise: the means over the
+    last two blocks of `patience` iterations differ by at most two standard errors."""
+    if patience < 2:
+        return False
+    for key in ("reward/mean", "kl/demos"):
+        values = torch.tensor(hist[key][-2 * patience :], dtype=torch.float64)
+        if values.numel() < 2 * patience:
+            return False
+        before, recent = values[:patience], values[patience:]
+        se = (before.var() / patience + recent.var() / patience).sqrt()
+        if float((recent.mean() - before.mean()).abs()) > 2.0 * float(se):
+            return False
+    return True
