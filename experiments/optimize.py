@@ -478,7 +478,20 @@ def _optimize_logged(conf, demo_dist, reward_fn, cost_fn, tb, device, project=No
             project=project,
         )
     result.history["cost/obstacle"] = torch.tensor(costs, dtype=torch.float64)
+    if result.status == "infeasible":
+        log.warning(infeasible_hint(conf))
     return result
+
+
+def infeasible_hint(conf) -> str:
+    """The one line printed when no rollout cleared the scene lately (status infeasible)."""
+    return (
+        f"status infeasible: not one rollout of the last {conf.optimizer.patience} iterations "
+        "was free of the obstacles, so the result is the best distribution found; if a way "
+        f"around exists, give the optimiser more room: a smaller optimizer.B (now "
+        f"{conf.optimizer.B}), more optimizer.iterations (now {conf.optimizer.iterations}) or "
+        f"a larger window.size (now {conf.window.size})"
+    )
 
 
 def _logging_callback(cost_fn, tb):

@@ -250,3 +250,27 @@ def test_obstacle_over_the_start_is_a_clear_error(tmp_path):
     assert "covers the start" in proc.stderr
     assert "Traceback" not in proc.stderr + proc.stdout
     assert not (run_dir / "result.pt").exists()
+
+
+def test_an_infeasible_run_says_what_to_change(tmp_path):
+    """No rollout clears the scene in time: the run still writes its result, and one line
+    says which settings give the optimiser more room (issue 14, part 5)."""
+    run_dir = tmp_path / "run"
+    args = [a for a in TINY if not a.startswith("optimizer.iterations")]
+    proc = run_cli(
+        [
+            *args,
+            "scene.obstacles=[{kind: circle, center: [-15.7, 13.9], radius: 13}]",
+            "optimizer.iterations=2",
+            "optimizer.patience=2",
+            "logger.figures=false",
+            f"hydra.run.dir={run_dir}",
+        ],
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads((run_dir / "metrics.json").read_text())["status"] == "infeasible"
+    hint = [
+        line for line in (proc.stdout + proc.stderr).splitlines() if "status infeasible" in line
+    ]
+    assert len(hint) == 1 and "optimizer.B" in hint[0] and "window.size" in hint[0]
