@@ -308,3 +308,14 @@ def test_units_do_not_change_the_run():
         runs.append((res.final.mean / unit, res.final.covariance / unit**2))
     assert_close(runs[0][0], runs[1][0], rtol=1e-10, atol=1e-12)
     assert_close(runs[0][1], runs[1][1], rtol=1e-10, atol=1e-14)
+
+
+def test_independent_windows_are_refused_with_the_policy_that_has_them(d):
+    """window.coupled=false would be silently ignored by the deformation: it is an error."""
+    with pytest.raises(UserInputError, match="optimizer.policy=gaussian"):
+        optimize(
+            d,
+            lambda x: x.new_zeros(x.shape[:-1]),
+            deformation_config(iterations=2),
+            WindowConfig(size="7", coupled=False),
+        )

@@ -231,6 +231,12 @@ def validate(
             f"per iteration with window.consensus=global (default 0.01; 1: no cap)"
         )
     dim = windows.size * D
+    if config.policy == "deformation" and not window.coupled:
+        raise UserInputError(
+            "window.coupled=false (the seed's independent windows, merged by merge.kind) is "
+            "a setting of the full-Gaussian policy: add optimizer.policy=gaussian (the seed "
+            "itself: optimizer.policy=gaussian optimizer.B=1 window.coupled=false)"
+        )
     if config.policy == "deformation" and config.samples < 2:
         raise UserInputError(f"optimizer.samples={config.samples} must be >= 2")
     if config.policy == "gaussian" and config.samples <= dim:
