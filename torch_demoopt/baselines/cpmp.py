@@ -80,7 +80,7 @@ from torch import Tensor
 from tqdm.auto import tqdm
 
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
-from torch_demoopt.errors import UserInputError
+from torch_demoopt.errors import UserInputError, check_integer, check_number
 from torch_demoopt.promp.basis import GaussianBasis, linear_phase
 from torch_demoopt.promp.pipeline import trajectory_gaussian
 from torch_demoopt.promp.promp import ProMP
@@ -192,57 +192,33 @@ class CPMPResult:
 
 
 # ---------------------------------------------------------------- validation
-def _number(
-    value, what: str, low: float, low_open: bool, high: float | None = None, high_open=False
-) -> float:
-    ok = (
-        not isinstance(value, bool)
-        and isinstance(value, numbers.Real)
-        and math.isfinite(value)
-        and (value > low if low_open else value >= low)
-        and (high is None or (value < high if high_open else value <= high))
-    )
-    if not ok:
-        rng = f"{'>' if low_open else '>='} {low}"
-        if high is not None:
-            rng += f" and {'<' if high_open else '<='} {high}"
-        raise UserInputError(f"cpmp.{what}={value!r} must be a finite number {rng}")
-    return float(value)
-
-
-def _integer(value, what: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
-        raise UserInputError(f"cpmp.{what}={value!r} must be an integer >= {low}")
-    return int(value)
-
-
 def validate(config: CPMPConfig) -> None:
     """Check every parameter; raise UserInputError naming the key, the value and the range."""
     if not isinstance(config, CPMPConfig):
         raise UserInputError(
             f"config must be a CPMPConfig (or None for the defaults), got {type(config).__name__}"
         )
-    _number(config.alpha, "alpha", 0.0, True, 0.5, True)
+    check_number(config.alpha, "cpmp.alpha", 0.0, True, 0.5, True)
     if config.n_basis is not None:
-        _integer(config.n_basis, "n_basis", 2)
+        check_integer(config.n_basis, "cpmp.n_basis", 2)
     if config.width is not None:
-        _number(config.width, "width", 0.0, True)
-    _number(config.ridge, "ridge", 0.0, False)
-    _number(config.sigma_w_reg, "sigma_w_reg", 0.0, True)
-    _integer(config.outer_iterations, "outer_iterations", 1)
-    _integer(config.inner_iterations, "inner_iterations", 1)
-    _integer(config.history_size, "history_size", 1)
-    _number(config.tol, "tol", 0.0, False)
-    _number(config.kl_tol, "kl_tol", 0.0, False)
-    _number(config.rho, "rho", 0.0, True)
-    _number(config.rho_growth, "rho_growth", 1.0, False)
-    _number(config.rho_max, "rho_max", 0.0, True)
+        check_number(config.width, "cpmp.width", 0.0, True)
+    check_number(config.ridge, "cpmp.ridge", 0.0, False)
+    check_number(config.sigma_w_reg, "cpmp.sigma_w_reg", 0.0, True)
+    check_integer(config.outer_iterations, "cpmp.outer_iterations", 1)
+    check_integer(config.inner_iterations, "cpmp.inner_iterations", 1)
+    check_integer(config.history_size, "cpmp.history_size", 1)
+    check_number(config.tol, "cpmp.tol", 0.0, False)
+    check_number(config.kl_tol, "cpmp.kl_tol", 0.0, False)
+    check_number(config.rho, "cpmp.rho", 0.0, True)
+    check_number(config.rho_growth, "cpmp.rho_growth", 1.0, False)
+    check_number(config.rho_max, "cpmp.rho_max", 0.0, True)
     if config.rho_max < config.rho:
         raise UserInputError(
             f"cpmp.rho_max={config.rho_max} must be >= cpmp.rho={config.rho} (the initial penalty)"
         )
     if config.kappa is not None:
-        _number(config.kappa, "kappa", 0.0, False)
+        check_number(config.kappa, "cpmp.kappa", 0.0, False)
 
 
 def _check_demos(demos) -> Tensor:

@@ -48,7 +48,7 @@ from tqdm.auto import tqdm
 
 from torch_demoopt.costs.obstacle import collision_free
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
-from torch_demoopt.errors import UserInputError
+from torch_demoopt.errors import UserInputError, check_integer, check_number
 
 __all__ = [
     "NOISE_KINDS",
@@ -345,33 +345,13 @@ def _check_T(T) -> None:  # noqa: N802
         )
 
 
-def _number(value, what: str, low: float, low_open: bool, high: float | None = None) -> float:
-    ok = (
-        not isinstance(value, bool)
-        and isinstance(value, numbers.Real)
-        and math.isfinite(value)
-        and (value > low if low_open else value >= low)
-        and (high is None or value <= high)
-    )
-    if not ok:
-        rng = f"{'>' if low_open else '>='} {low}" + (f" and <= {high}" if high is not None else "")
-        raise UserInputError(f"stomp.{what}={value!r} must be a finite number {rng}")
-    return float(value)
-
-
-def _integer(value, what: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
-        raise UserInputError(f"stomp.{what}={value!r} must be an integer >= {low}")
-    return int(value)
-
-
 def validate(config: StompConfig, T: int, D: int) -> None:  # noqa: N803
     """Check every parameter against the problem (T steps, D DoFs); raise UserInputError."""
     _check_T(T)
-    _integer(config.rollouts, "rollouts", 2)
-    _integer(config.iterations, "iterations", 1)
-    _integer(config.patience, "patience", 1)
-    _integer(config.reuse, "reuse", 0)
+    check_integer(config.rollouts, "stomp.rollouts", 2)
+    check_integer(config.iterations, "stomp.iterations", 1)
+    check_integer(config.patience, "stomp.patience", 1)
+    check_integer(config.reuse, "stomp.reuse", 0)
     if config.reuse > config.rollouts:
         raise UserInputError(
             f"stomp.reuse={config.reuse} must not exceed stomp.rollouts={config.rollouts}"
@@ -384,12 +364,12 @@ def validate(config: StompConfig, T: int, D: int) -> None:  # noqa: N803
         raise UserInputError(f"stomp.init={config.init!r} is unknown; choose one of {list(INITS)}")
     if config.smooth_update not in (None, True, False):
         raise UserInputError(f"stomp.smooth_update={config.smooth_update!r} must be a bool or null")
-    _number(config.noise_std, "noise_std", 0.0, True)
-    _number(config.noise_decay, "noise_decay", 0.0, True, 1.0)
-    _number(config.h, "h", 0.0, True)
-    _number(config.smoothness_weight, "smoothness_weight", 0.0, False)
-    _number(config.step_size, "step_size", 0.0, True)
-    _number(config.tol, "tol", 0.0, False)
+    check_number(config.noise_std, "stomp.noise_std", 0.0, True)
+    check_number(config.noise_decay, "stomp.noise_decay", 0.0, True, 1.0)
+    check_number(config.h, "stomp.h", 0.0, True)
+    check_number(config.smoothness_weight, "stomp.smoothness_weight", 0.0, False)
+    check_number(config.step_size, "stomp.step_size", 0.0, True)
+    check_number(config.tol, "stomp.tol", 0.0, False)
     for name in ("lower", "upper"):
         lim = getattr(config, name)
         if lim is None:

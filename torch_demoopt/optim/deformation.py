@@ -72,6 +72,7 @@ from tqdm.auto import tqdm
 
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
+from torch_demoopt.optim.history import HISTORY_TAGS, check_reward, converged, record_iteration
 
 __all__ = ["SmoothDeformation", "optimize_deformation"]
 
@@ -246,13 +247,6 @@ def optimize_deformation(
     Called by `optim.optimize.optimize` for ``config.policy == "deformation"``, which
     wraps the result into an `OptimizationResult`.
     """
-    from torch_demoopt.optim.optimize import (
-        HISTORY_TAGS,
-        _check_reward,
-        _converged,
-        record_iteration,
-    )
-
     start_time = time.perf_counter()
     family = SmoothDeformation(demos, window_size)
     theta = family.zeros()
@@ -273,7 +267,7 @@ def optimize_deformation(
             if project is not None:
                 x = project(x)
             r = reward_fn(x)
-        _check_reward(r, (N, demos.T))
+        check_reward(r, (N, demos.T))
         total_reward = float(r.sum(-1).mean())
         if total_reward >= best_reward:
             best_reward, best_theta = total_reward, theta
@@ -306,7 +300,7 @@ def optimize_deformation(
         record_iteration(hist, stats, it, x, callback, bar if progress else None)
         # tol = 0 means: never converged, run every iteration
         if config.tol > 0 and (
-            _converged(hist, config.patience, config.tol) or _settled(hist, config.patience)
+            converged(hist, config.patience, config.tol) or _settled(hist, config.patience)
         ):
             status = "converged"
             break

@@ -56,20 +56,15 @@ from torch_demoopt.errors import UserInputError
 from torch_demoopt.optim.coupling import shared_weights
 from torch_demoopt.optim.deformation import optimize_deformation
 from torch_demoopt.optim.global_step import GlobalConsensus
+from torch_demoopt.optim.history import (
+    HISTORY_TAGS,
+    check_reward,
+    converged,
+    record_iteration,
+)
 from torch_demoopt.optim.merge import MERGES, MergeInfo, average_merge, chain_merge, merge_windows
 from torch_demoopt.optim.reps import DemoTarget, reps_step
 from torch_demoopt.optim.windows import Windows
-
-# the per-iteration statistics of `OptimizationResult.history` (TensorBoard tags)
-HISTORY_TAGS = (
-    "reward/mean",
-    "kl/demos",
-    "reps/eta",
-    "reps/ess",
-    "reps/kl_step",
-    "reps/step_fraction",
-    "reward/free_fraction",
-)
 
 # per-step rewards: trajectories (N, T', D) -> (N, T'); must be pointwise in time
 RewardFn = Callable[[Tensor], Tensor]
@@ -364,7 +359,7 @@ def optimize(
             if project is not None:
                 x = project(x)
             r = reward_fn(x)  # (N, T)
-            _check_reward(r, (N, T))
+            check_reward(r, (N, T))
             reward = windows.sum_over_windows(r)  # (W, N)
             active_t = (r != 0).any(0)  # (T,)
             active = active_t[steps]  # (W, S)
@@ -376,7 +371,7 @@ def optimize(
             if project is not None:
                 xw4 = project(xw4)
             r = reward_fn(xw4.reshape(W * N, S, D))
-            _check_reward(r, (W * N, S))
+            check_reward(r, (W * N, S))
             r = r.reshape(W, N, S)
             reward = r.sum(-1)
             active = (r != 0).any(1)  # (W, S)
@@ -467,7 +462,7 @@ def optimize(
             "reward/free_fraction": float((r == 0).all(-1).double().mean()),
         }
         record_iteration(hist, stats, it, x, callback, bar if progress else None)
-        if _converged(hist, config.patience, config.tol):
+        if converged(hist, config.patience, config.tol):
             status = "converged"
             break
         if time_budget is not None:  # stop unless one more iteration as long as any so far fits
@@ -683,44 +678,3 @@ def _unchanged_result(demos, q0, q_w, windows, eta, start_time) -> OptimizationR
         eta=eta,
         reoptimized=torch.zeros(windows.W, dtype=torch.bool, device=q0.mean.device),
     )
-
-
-def record_iteration(hist, stats: dict, it: int, x: Tensor, callback, bar) -> None:
-    """Append one iteration's statistics to `hist` (refusing NaN/inf), then report them to
-    the callback and the progress bar (None: no bar)."""
-    for k, v in stats.items():
-        hist[k].append(v)
-    if not all(math.isfinite(v) for v in stats.values()):
-        raise FloatingPointError(f"non-finite optimisation statistics at iteration {it}: {stats}")
-    if callback is not None:
-        callback(it, stats, x)
-    if bar is not None:
-        bar.set_postfix(reward=f"{stats['reward/mean']:.3g}", kl=f"{stats['kl/demos']:.3g}")
-
-
-def _check_reward(r: Tensor, shape: tuple[int, int]) -> None:
-    if not isinstance(r, Tensor):
-        raise UserInputError(
-            f"reward_fn must return a torch.Tensor of per-step rewards {shape}, got "
-            f"{type(r).__name__}"
-        )
-    if tuple(r.shape) != shape:
-        raise ValueError(
-            f"reward_fn must return per-step rewards of shape {shape}, got {tuple(r.shape)}"
-        )
-    if not bool(torch.isfinite(r).all()):
-        raise FloatingPointError("reward_fn returned NaN or inf")
-
-
-def _converged(hist: dict[str, list[float]], patience: int, tol: float) -> bool:
-    """Expected reward and KL to the demos both settled: their means over the last two
-    blocks of `patience` iterations differ by at most `tol` relative (floor 1)."""
-    for key in ("reward/mean", "kl/demos"):
-        values = hist[key]
-        if len(values) < 2 * patience:
-            return False
-        recent = sum(values[-patience:]) / patience
-        before = sum(values[-2 * patience : -patience]) / patience
-        if abs(recent - before) > tol * max(abs(recent), abs(before), 1.0):
-            return False
-    return True
