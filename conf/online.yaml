@@ -8,7 +8,7 @@
 #       '+online.obstacle.size=[0.1, 0.1, 0.1]'
 defaults:
   - base_online_config
-  - optimizer: default
+  - optimizer: gaussian  # warm starts need the full-Gaussian policy
   - window: default
   - merge: default
   - logger: default
@@ -19,10 +19,6 @@ defaults:
   - override scene: pick_place_a
   - _self_
 
-# warm starts (each update continues from the last) exist for the full-Gaussian policy only
-optimizer:
-  policy: gaussian
-  B: 1.0
 space: task
 method: reps
 seed: 0

@@ -155,7 +155,11 @@ def test_an_obstacle_on_the_mean_is_avoided_locally(d41, avoided):
 
 def test_the_step_bound_holds_every_iteration(avoided):
     res, _ = avoided
-    assert float(res.history["reps/kl_step"].max()) <= 2.0 + 1e-9
+    h = res.history
+    # epsilon = 2 per window: a step moving n steps of a size-5 window may use 2 max(1, n / 5)
+    assert bool((h["reps/kl_bound"] >= 2.0).all())
+    assert bool((h["reps/kl_step"] <= h["reps/kl_bound"] + 1e-9).all())
+    assert float(h["reps/kl_bound"].max()) > 2.0  # the encounter spans more than one window
 
 
 def test_result_is_deterministic_given_the_generator(d):
@@ -319,3 +323,60 @@ def test_independent_windows_are_refused_with_the_policy_that_has_them(d):
             deformation_config(iterations=2),
             WindowConfig(size="7", coupled=False),
         )
+
+
+# ------------------------------------------------------------- stratified rollouts
+def test_strata_keep_every_rollout_when_each_stratum_fits():
+    from torch_demoopt.optim.deformation import _strata
+
+    r = torch.zeros(10, 4, dtype=DT)
+    r[[1, 4, 7], 2] = -3.0  # three penalised rollouts
+    index, weight = _strata(r, 7, torch.Generator().manual_seed(0))  # 3 and 7 rollouts
+    assert sorted(index.tolist()) == list(range(10))
+    assert_close(weight, torch.full((10,), 0.1, dtype=DT), rtol=0, atol=1e-15)
+
+
+def test_strata_weights_make_an_unbiased_estimate_of_the_mean_reward():
+    """Each stratum's weights add up to its share of the rollouts, and the weighted sum of
+    any per-rollout value is, over the random draws, its mean over all rollouts."""
+    from torch_demoopt.optim.deformation import _strata
+
+    R, n = 300, 20  # noqa: N806
+    g = torch.Generator().manual_seed(1)
+    r = torch.zeros(R, 6, dtype=DT)
+    hit = torch.rand(R, generator=g) < 0.3
+    r[hit, 3] = -torch.rand(int(hit.sum()), generator=g, dtype=DT)
+    value = torch.randn(R, generator=g, dtype=DT) + hit.to(DT)  # differs by stratum
+    estimates = []
+    for seed in range(400):
+        index, weight = _strata(r, n, torch.Generator().manual_seed(seed))
+        assert index.numel() == 2 * n and index.unique().numel() == 2 * n
+        assert float(weight[hit[index]].sum()) == pytest.approx(float(hit.double().mean()))
+        assert float(weight.sum()) == pytest.approx(1.0)
+        estimates.append(float((weight * value[index]).sum()))
+    est = torch.tensor(estimates, dtype=DT)
+    se = float(est.std()) / math.sqrt(est.numel())
+    assert abs(float(est.mean()) - float(value.mean())) < 4 * se
+    assert float(est.std()) > 0  # the draws did vary: the test can fail
+
+
+def test_rollouts_below_samples_is_refused(d):
+    with pytest.raises(UserInputError, match="optimizer.rollouts=50"):
+        optimize(d, circle_reward(d.mean[10].tolist()), deformation_config(rollouts=50))
+
+
+def test_settled_is_a_paired_comparison_of_the_block_averages(d):
+    from torch_demoopt.optim.deformation import _settled
+
+    family = SmoothDeformation(d, 7)
+    reward = circle_reward(d.mean[10].tolist())
+    u = family.sample_deviations(500, torch.Generator().manual_seed(0))
+    start = float(reward(family.apply(family.zeros(), u)).sum(-1).mean())
+    still = [family.zeros()] * 6
+    assert _settled(family, still, 3, u, reward, None, 0.05, start)  # no change: settled
+    # a run that moves the mean off the obstacle block by block is not settled
+    shift = family.zeros()
+    shift[0] = 1.0
+    moving = [k * 0.3 * shift for k in range(6)]
+    assert not _settled(family, moving, 3, u, reward, None, 0.05, start)
+    assert not _settled(family, moving[:5], 3, u, reward, None, 0.05, start)  # < 2 blocks

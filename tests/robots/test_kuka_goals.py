@@ -189,7 +189,7 @@ def _compose(overrides):
 
 def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_the_goal():
     """The demos' ProMP conditioned on box 4 runs the arm into setting B's wall;
-    `refine_conditioned` (30 iterations) gets it clear and keeps the hand on the box."""
+    `refine_conditioned` (at most 30 iterations) gets it clear and keeps the hand on the box."""
     from torch_demoopt.costs.joint_limits import clip_to_limits
     from torch_demoopt.costs.robot_obstacle import robot_collision_free
     from torch_demoopt.promp.pipeline import promp_from_distribution, trajectory_gaussian
@@ -205,7 +205,7 @@ def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_the_goal():
     refined, result = refine_conditioned(
         cfg, jt, conditioned, goal, torch.Generator().manual_seed(0)
     )
-    assert result.iterations == cfg.robot.refine_iterations == 30
+    assert 1 <= result.iterations <= cfg.robot.refine_iterations == 30  # a cap
     sdf = prob.base.sdf_in_base(prob.sdf)
     T = prob.demo_dist.T  # noqa: N806
 

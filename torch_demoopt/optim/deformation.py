@@ -37,26 +37,32 @@ the seed (Figs. 3.11, 3.16), and steps outside the moved bumps keep d's distribu
 ``window.stride`` does not apply.
 
 **The update.** In the family, KL(q_theta || q_theta') and KL(q_theta || d) have closed
-forms (`SmoothDeformation.kl`), and E_q[R] is estimated from N rollouts reparameterised
+forms (`SmoothDeformation.kl`), and E_q[R] is estimated from rollouts reparameterised
 through the family (x_i = mu + delta + a u_i with u_i ~ d - mu_D drawn once per iteration,
 so the estimate is a smooth function of theta with exact gradients through the reward).
-The Lagrangian of problem 3.3 in the family,
+Each iteration evaluates ``rollouts`` of them and fits a stratified subset (`_strata`):
+the rollouts with a penalty and those without, at most N = ``samples`` of each, weighted
+so that the estimate stays unbiased; a tail of a few percent that still collides is then
+fitted with up to N rollouts of its own, not a few percent of N (measured on multi-modal
+demos: docs/design-notes.md). The Lagrangian of problem 3.3 in the family,
 
-    L(theta) = mean_i R(x_i(theta)) - B KL(q_theta || d) - eta KL(q_theta || q),
+    L(theta) = sum_i w_i R(x_i(theta)) - B KL(q_theta || d) - eta KL(q_theta || q),
 
 is maximised by L-BFGS over the free bumps. eta is the multiplier of the bound, as in the
 seed's dual; it is adapted between iterations (doubled when the bound had to be enforced,
 halved when a step used less than a quarter of it), and the bound itself is enforced
-exactly by shortening the step in theta until KL(q_new || q) <= epsilon. Maximising inside
-the family is mode-seeking (an I-projection): the result passes an obstacle on one side,
-without the side choice the weighted ML fit needs (optim/coupling.py). Each iterate fits
-its own N rollouts; the result is the average of the last ``patience`` iterates
-(Polyak-Ruppert averaging), and a run has converged when reward and KL no longer change
-beyond their noise (`_settled`) or by more than ``tol``.
+exactly by shortening the step in theta until KL(q_new || q) <= epsilon * max(1, n / S):
+epsilon per window, as in the seed, for the n / S windows the n moved steps span.
+Maximising inside the family is mode-seeking (an I-projection): the result passes an
+obstacle on one side, without the side choice the weighted ML fit needs
+(optim/coupling.py). Each iterate fits its own rollouts; the result is the average of the
+last ``patience`` iterates (Polyak-Ruppert averaging), and a run has converged when that
+average no longer beats the one a block earlier on common rollouts (`_settled`), or
+reward and KL change by less than ``tol``.
 
 The reward must be differentiable with torch autograd (the obstacle rewards of costs/
 are) and pointwise in time: inside an update it is called on the steps the free bumps
-move only, (N, T', D). A reward that needs whole trajectories (one that knows absolute
+move only, (R', T', D). A reward that needs whole trajectories (one that knows absolute
 time, as the joint-space goal term) carries an attribute ``pointwise = False``.
 """
 
@@ -79,6 +85,9 @@ __all__ = ["SmoothDeformation", "optimize_deformation"]
 # inner iterations per update: 10 and 40 gave the same results on the ten letter scenes
 # (docs/design-notes.md, "Deformation family"), 10 at a quarter of the time
 _LBFGS_ITERATIONS = 10
+# converged when a block of `patience` iterations adds less than this fraction of the
+# objective gained since d (the KUKA's goal term otherwise inches on for 100 iterations)
+_PROGRESS = 0.01
 _ETA_MIN = 1e-3  # below this (relative to B, floor 1e-3) eta is taken as 0
 
 
@@ -172,9 +181,37 @@ class SmoothDeformation:
         return (self.centres[:, None] - steps[None]).abs().amin(-1) <= self.reach
 
 
+def _strata(r: Tensor, n: int, generator: torch.Generator | None) -> tuple[Tensor, Tensor]:
+    """(R, T) rewards of R rollouts -> the rollouts the update fits, (R',) indices, and
+    their weights (R',), summing to 1.
+
+    Two strata: the rollouts with a penalty somewhere and those without. Each keeps at
+    most n members, drawn uniformly, and each member weighs its stratum's share of the R
+    rollouts over the members kept, so sum_i w_i R_i(theta) is an unbiased estimate of
+    the mean reward over all R rollouts for every theta (stratified sampling). The
+    penalised rollouts carry the reward's gradient, and a rare one (a tail of a few
+    percent) is fitted with n rollouts of its own instead of a few percent of n.
+    """
+    hit = (r != 0).any(-1)
+    index, weight = [], []
+    for members in (torch.nonzero(hit).reshape(-1), torch.nonzero(~hit).reshape(-1)):
+        if members.numel() == 0:
+            continue
+        if members.numel() > n:
+            order = torch.randperm(members.numel(), generator=generator, device="cpu")
+            kept = members[order[:n].to(members.device)]
+        else:
+            kept = members
+        index.append(kept)
+        share = members.numel() / kept.numel() / r.shape[0]
+        weight.append(torch.full((kept.numel(),), share, dtype=r.dtype, device=r.device))
+    return torch.cat(index), torch.cat(weight)
+
+
 def _maximise(
     family: SmoothDeformation,
     u: Tensor,
+    weight: Tensor,
     reward_fn: Callable[[Tensor], Tensor],
     project: Callable[[Tensor], Tensor] | None,
     theta0: Tensor,
@@ -221,7 +258,7 @@ def _maximise(
                 "differentiate (the obstacle rewards of torch_demoopt.costs are); this "
                 "reward_fn returned a tensor without gradient: use optimizer.policy=gaussian"
             )
-        loss = -r.sum(-1).mean() + B * family.kl(theta)
+        loss = -(weight * r.sum(-1)).sum() + B * family.kl(theta)
         if eta > 0:
             loss = loss + eta * family.kl(theta, theta0)
         loss.backward()
@@ -252,55 +289,64 @@ def optimize_deformation(
     theta = family.zeros()
     moved = torch.zeros(family.J, dtype=torch.bool, device=theta.device)
     B, eps, N = float(config.B), float(config.epsilon), config.samples  # noqa: N806
+    rollouts = max(int(config.rollouts), N)
     eta = 1.0
     eta_floor = _ETA_MIN * max(B, 1.0)
-    hist: dict[str, list[float]] = {k: [] for k in HISTORY_TAGS}
-    recent: list[Tensor] = []  # the last `patience` iterates, averaged at the end
+    hist: dict[str, list[float]] = {k: [] for k in (*HISTORY_TAGS, "reps/kl_bound")}
+    recent: list[Tensor] = []  # the last 2 x `patience` iterates (the last block is averaged)
     best_reward, best_theta = -math.inf, theta
     status, it, longest = "max_iterations", 0, 0.0
     bar = tqdm(range(config.iterations), disable=not progress, desc="REPS", leave=False)
     for it in bar:
         iteration_start = time.perf_counter()
-        u = family.sample_deviations(N, generator)
+        u = family.sample_deviations(rollouts, generator)
         with torch.no_grad():
             x = family.apply(theta, u)
             if project is not None:
                 x = project(x)
             r = reward_fn(x)
-        check_reward(r, (N, demos.T))
+        check_reward(r, (rollouts, demos.T))
         total_reward = float(r.sum(-1).mean())
         if total_reward >= best_reward:
             best_reward, best_theta = total_reward, theta
         free = family.local((r != 0).any(0)) | moved
-        proposal = _maximise(family, u, reward_fn, project, theta, free, B, eta)
+        fit, weight = _strata(r, N, generator)
+        proposal = _maximise(family, u[fit], weight, reward_fn, project, theta, free, B, eta)
+        # epsilon bounds each window's step, as in the seed: the step of a deformation that
+        # moves n steps may use the bound of the n / S windows those steps span
+        bound = eps * max(1.0, int(family.support(free).sum()) / window_size)
         with torch.no_grad():
             kl_step = float(family.kl(proposal, theta))
             fraction = 1.0
-            while kl_step > eps and fraction > 1e-4:  # the bound, enforced exactly
+            while kl_step > bound and fraction > 1e-4:  # the bound, enforced exactly
                 fraction *= 0.5
                 kl_step = float(family.kl(theta + fraction * (proposal - theta), theta))
             new = theta + fraction * (proposal - theta)
             moved = moved | (new != theta).any(0).any(-1)
             theta = new
             kl_d = float(family.kl(theta))
-        recent = [*recent[-(config.patience - 1) :], theta] if config.patience > 1 else [theta]
+        recent = [*recent[-(2 * config.patience - 1) :], theta]
         if fraction < 1.0:
             eta = max(2.0 * eta, eta_floor)
-        elif kl_step < eps / 4:
+        elif kl_step < bound / 4:
             eta = eta / 2.0 if eta / 2.0 >= eta_floor else 0.0
         stats = {
             "reward/mean": total_reward,
             "kl/demos": kl_d,
             "reps/eta": eta,
-            "reps/ess": float(N),  # every rollout counts fully in this update
+            "reps/ess": float(fit.numel()),  # the rollouts the update fitted
             "reps/kl_step": kl_step,
+            "reps/kl_bound": bound,
             "reps/step_fraction": fraction,
             "reward/free_fraction": float((r == 0).all(-1).double().mean()),
         }
         record_iteration(hist, stats, it, x, callback, bar if progress else None)
         # tol = 0 means: never converged, run every iteration
         if config.tol > 0 and (
-            converged(hist, config.patience, config.tol) or _settled(hist, config.patience)
+            converged(hist, config.patience, config.tol)
+            or _settled(
+                family, recent, config.patience, u, reward_fn, project, B, hist["reward/mean"][0]
+            )
         ):
             status = "converged"
             break
@@ -316,24 +362,44 @@ def optimize_deformation(
     elif status == "time_budget":
         theta = best_theta
     else:
-        # every iterate fits its own N rollouts; their average over the last block is the
+        # every iterate fits its own rollouts; their average over the last block is the
         # stochastic-approximation estimate of the optimum (Polyak-Ruppert averaging), with
         # less of one sample set's noise
-        theta = torch.stack(recent).mean(0)
+        theta = torch.stack(recent[-config.patience :]).mean(0)
     return theta, family, hist, status, it + 1
 
 
-def _settled(hist: dict[str, list[float]], patience: int) -> bool:
-    """Expected reward and KL to d no longer change beyond their noise: the means over the
-    last two blocks of `patience` iterations differ by at most two standard errors."""
-    if patience < 2:
+def _settled(
+    family: SmoothDeformation,
+    iterates: list[Tensor],
+    patience: int,
+    u: Tensor,
+    reward_fn: Callable[[Tensor], Tensor],
+    project: Callable[[Tensor], Tensor] | None,
+    B: float,  # noqa: N803
+    start: float,
+) -> bool:
+    """The result no longer improves: the average of the last `patience` iterates (what
+    the run returns) beats the average one block earlier, in the objective of problem 3.3
+    E[R] - B KL(q || d) evaluated on the same rollouts u, by less than _PROGRESS of what
+    the objective has gained since d (``start``: the reward of d at iteration 0).
+
+    Common rollouts make the comparison paired: a run still making progress (a tail of
+    samples leaving the obstacle, a percent per block) wins it almost surely, a run whose
+    iterates only fluctuate around the optimum loses it about half the time. (A margin of
+    two standard errors stopped runs on multi-modal demos while their collision-free rate
+    still rose from 0.92 to 0.99: docs/design-notes.md, "The deformation family".)
+    """
+    if patience < 2 or len(iterates) < 2 * patience:
         return False
-    for key in ("reward/mean", "kl/demos"):
-        values = torch.tensor(hist[key][-2 * patience :], dtype=torch.float64)
-        if values.numel() < 2 * patience:
-            return False
-        before, recent = values[:patience], values[patience:]
-        se = (before.var() / patience + recent.var() / patience).sqrt()
-        if float((recent.mean() - before.mean()).abs()) > 2.0 * float(se):
-            return False
-    return True
+    before = torch.stack(iterates[:patience]).mean(0)
+    recent = torch.stack(iterates[patience:]).mean(0)
+    objective = []
+    with torch.no_grad():
+        for theta in (before, recent):
+            x = family.apply(theta, u)
+            if project is not None:
+                x = project(x)
+            objective.append(float(reward_fn(x).sum(-1).mean()) - B * float(family.kl(theta)))
+    gain = objective[1] - objective[0]
+    return gain <= _PROGRESS * max(objective[1] - start, 0.0)

@@ -76,15 +76,20 @@ class OptimizerConfig:
     """Parameters of the modified REPS (names are the Hydra keys `optimizer.*`).
 
     B: weight of KL(p || d) against the reward (seed eq. 3.3).
-    epsilon: bound on KL(p || q) per window and iteration [nats].
-    samples: rollouts per iteration (N).
+    epsilon: bound on KL(p || q) per window and iteration [nats] (policy=deformation: a
+        step that moves n time steps is bounded by epsilon * max(1, n / S)).
+    samples: rollouts per iteration (N); policy=deformation: the update fits up to N of
+        the rollouts with a penalty and up to N of those without (module optim.deformation).
+    rollouts: policy=deformation: rollouts whose reward is evaluated per iteration (>= N).
     iterations: iteration cap.
     zeta: exploration added to diag(Sigma_D) at the start, relative to the data variance.
     tol: the run counts as converged when the mean expected reward and the mean KL to the
         demos over the last `patience` iterations both differ from the block before by at
         most this fraction (of their size, floor 1); with policy=deformation also when
         they differ by at most two standard errors of their noise; 0: never converged.
-    patience: block length for the convergence test.
+    patience: block length for the convergence test (policy=deformation: also the number
+        of last iterates averaged). The seed's algorithm as the gaussian policy runs it is
+        the Hydra preset ``optimizer=gaussian`` (B = 1).
     zeta: gaussian policy only (the deformation starts at d itself).
     policy: "deformation" (the default: q is a smooth deformation of d and the seed's
         problem 3.3 is solved inside that family, `optim.deformation`) or "gaussian" (a
@@ -95,6 +100,7 @@ class OptimizerConfig:
     B: float = 0.05
     epsilon: float = 2.0
     samples: int = 200
+    rollouts: int = 1000
     iterations: int = 100
     zeta: float = 0.1
     tol: float = 1e-3
@@ -234,6 +240,12 @@ def validate(
         )
     if config.policy == "deformation" and config.samples < 2:
         raise UserInputError(f"optimizer.samples={config.samples} must be >= 2")
+    if config.policy == "deformation" and config.rollouts < config.samples:
+        raise UserInputError(
+            f"optimizer.rollouts={config.rollouts} must be >= optimizer.samples="
+            f"{config.samples} (the rollouts evaluated per iteration, of which the update "
+            "fits up to `samples` with a penalty and `samples` without)"
+        )
     if config.policy == "gaussian" and config.samples <= dim:
         raise UserInputError(
             f"optimizer.samples={config.samples} must exceed the window dimension "

@@ -326,8 +326,8 @@ class ChainFK:
 
         The batch is the last, contiguous axis, so a 3x3 product is 27 multiply-adds of
         whole (B,) rows: much cheaper than B tiny matrix products (batched GEMM of 3x3
-        matrices runs at a small fraction of the machine's speed), and every link is
-        written once into the output, without a padded (B, L, 4, 4) copy per link
+        matrices runs at a small fraction of the machine's speed), and the links are
+        stacked once into the output, without a padded (B, L, 4, 4) copy per link
         (measured for the iiwa at B = 3000: 4.0 ms the batch-first kernel, 2.2 ms this
         one). The transposed layout is the one `RobotSpheres.centers` multiplies with.
         """
@@ -341,9 +341,12 @@ class ChainFK:
             co,
             c["rot_k2"][..., None],
         )  # (D, 3, 3, B)
-        out = q.new_empty(len(self.joints) + 1, 4, 3, B)
-        out[0, :3] = torch.eye(3, dtype=q.dtype, device=q.device)[..., None]
-        out[0, 3] = 0.0
+        # the links are collected and stacked once: writing them into slices of one buffer
+        # makes autograd copy the whole buffer's gradient once per link on the way back
+        # (measured: 44 % of a joint-space optimisation's time, issue 14)
+        eye = torch.eye(3, dtype=q.dtype, device=q.device)[..., None].expand(3, 3, B)
+        root = torch.cat([eye, q.new_zeros(1, 3, B)])
+        links = [root]
         R = None  # None stands for the identity rotation of the root
         p = None  # None stands for the root's origin
         for k, joint in enumerate(self.joints):
@@ -364,12 +367,9 @@ class ChainFK:
                     if R is None
                     else (R[:, :, None] * rot[None, :, :, None]).sum(1)
                 )
-            if R is None:
-                out[k + 1, :3] = out[0, :3]
-            else:
-                out[k + 1, :3] = R.transpose(0, 1)
-            out[k + 1, 3] = p
-        return out
+            rows = eye if R is None else R.transpose(0, 1)
+            links.append(torch.cat([rows, p[None]]))
+        return torch.stack(links)
 
     def __call__(self, q: torch.Tensor) -> torch.Tensor:
         """Poses of all links.
