@@ -164,16 +164,15 @@ def _letter_joint_overrides(shape: str) -> list[str]:
 
 
 def letter_shapes_joint() -> dict:
-    """The 2-link arm on the 10 LASA shapes of the standard letter scene, joint space, both
-    window consensus kinds: shape -> consensus -> metrics."""
+    """The 2-link arm on the 10 LASA shapes of the standard letter scene, joint space, the
+    default config (the window consensus only applies to optimizer=gaussian):
+    shape -> metrics."""
     from evaluate_letters import SHAPES
 
     out = {}
     for shape in SHAPES:
-        base = _letter_joint_overrides(shape)
-        out[shape] = {
-            kind: _run_joint([*base, f"window.consensus={kind}"]) for kind in ("global", "average")
-        }
+        out[shape] = _run_joint(_letter_joint_overrides(shape))
+        print(f"{shape}: whole-arm c.-f. {out[shape]['collision_free_rate']:.3f}", flush=True)
     return out
 
 
@@ -376,7 +375,13 @@ def main() -> None:
         print(f"KUKA setting {s.upper()}, seeds {SEEDS} ...", flush=True)
         base = ["task=pick_place", f"scene=pick_place_{s}", "robot=kuka_iiwa14", "space=joint"]
         runs = [_run_joint([*base, f"seed={k}"]) for k in SEEDS]
-        keys = ("collision_free_rate", "joint_limit_rate", "kl_to_demos", "optimize_seconds")
+        keys = (
+            "collision_free_rate",
+            "joint_limit_rate",
+            "kl_to_demos",
+            "jerk_ratio",
+            "optimize_seconds",
+        )
         spread[s] = {key: [r[key] for r in runs] for key in keys}
     print("letter ...", flush=True)
     letter = {
@@ -422,8 +427,8 @@ def main() -> None:
         "| setting | demos whole-arm c.-f. | whole-arm c.-f. | safety-free | joint-limit rate |"
         " EE c.-f. | EE max dev. mean [m] | EE start error [m] | EE end error [m] |"
         " box 4: EE goal error [m] | box 4: EE start error [m] | box 4: whole-arm c.-f. |"
-        " KL to demos | optimise [s] | <= 2 s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        " joint jerk ratio | box 4: joint jerk ratio | KL to demos | optimise [s] | <= 2 s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     checks = []
     for s, m in kuka.items():
@@ -436,6 +441,7 @@ def main() -> None:
             f"{_f(m['ee_mean_max_deviation'])} | {_f(m['ee_start_error'])} | "
             f"{_f(m['ee_end_error'])} | {_f(c.get('ee_goal_error'), '{:.2e}')} | "
             f"{_f(c.get('ee_start_error'))} | {_f(c.get('collision_free_rate'))} | "
+            f"{_f(m['jerk_ratio'], '{:.2f}')} | {_f(c.get('jerk_ratio'), '{:.2f}')} | "
             f"{_f(m['kl_to_demos'], '{:.1f}')} | {m['optimize_seconds']:.2f} | "
             f"{'yes' if ok_t else 'no'} |"
         )
@@ -451,8 +457,8 @@ def main() -> None:
         f"Over seeds {SEEDS[0]}-{SEEDS[-1]} (the optimiser's generator; everything else as above):",
         "",
         "| setting | whole-arm c.-f. mean | min | max | joint-limit rate mean | min |"
-        " runs meeting both bars | optimise [s] mean |",
-        "|---|---|---|---|---|---|---|---|",
+        " runs meeting both bars | joint jerk ratio max | optimise [s] mean |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for s, v in spread.items():
         cf, jl = v["collision_free_rate"], v["joint_limit_rate"]
@@ -460,7 +466,7 @@ def main() -> None:
         md.append(
             f"| {s.upper()} | {statistics.mean(cf):.3f} | {min(cf):.3f} | {max(cf):.3f} | "
             f"{statistics.mean(jl):.4f} | {min(jl):.4f} | {both}/{len(cf)} | "
-            f"{statistics.mean(v['optimize_seconds']):.2f} |"
+            f"{max(v['jerk_ratio']):.2f} | {statistics.mean(v['optimize_seconds']):.2f} |"
         )
     md += [
         "",
@@ -499,28 +505,21 @@ def main() -> None:
         "## Planar 2-link arm, 10 LASA shapes, joint space (standard letter scene)",
         "",
         "Circle r = 3 mm on each shape's demo mean at t = 15, safety radius 1 mm, the arm's "
-        "standard base; default config apart from `window.consensus` (`global` is the "
-        "joint-space default, `auto`). Whole-arm collision-free rate (every sphere of both "
-        "links), end-effector collision-free rate, KL to the demos.",
+        "standard base, default config. Whole-arm collision-free rate (every sphere of both "
+        "links), end-effector collision-free rate, KL to the demos, joint jerk ratio, the "
+        "optimisation's seconds.",
         "",
-        "| shape | global: whole-arm c.-f. | global: EE c.-f. | global: KL | average: whole-arm "
-        "c.-f. | average: EE c.-f. | average: KL |",
-        "|---|---|---|---|---|---|---|",
+        "| shape | whole-arm c.-f. | EE c.-f. | KL | joint jerk ratio | optimise [s] |",
+        "|---|---|---|---|---|---|",
         *[
-            f"| {shape} | "
-            + " | ".join(
-                f"{_f(r[k]['collision_free_rate'])} | {_f(r[k]['ee_collision_free_rate'])} | "
-                f"{_f(r[k]['kl_to_demos'], '{:.0f}')}"
-                for k in ("global", "average")
-            )
-            + " |"
+            f"| {shape} | {_f(r['collision_free_rate'])} | {_f(r['ee_collision_free_rate'])} | "
+            f"{_f(r['kl_to_demos'], '{:.0f}')} | {_f(r['jerk_ratio'], '{:.2f}')} | "
+            f"{r['optimize_seconds']:.1f} |"
             for shape, r in letters_joint.items()
         ],
         "",
-        "Shapes at whole-arm collision-free >= 0.99: global "
-        f"{sum(r['global']['collision_free_rate'] >= 0.99 for r in letters_joint.values())}/10, "
-        "average "
-        f"{sum(r['average']['collision_free_rate'] >= 0.99 for r in letters_joint.values())}/10.",
+        "Shapes at whole-arm collision-free >= 0.99: "
+        f"{sum(r['collision_free_rate'] >= 0.99 for r in letters_joint.values())}/10.",
         "",
         "## Forward kinematics of the iiwa (all link poses, float64)",
         "",
