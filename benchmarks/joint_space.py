@@ -258,10 +258,10 @@ def planar_seeds_main() -> None:
         "Written by `benchmarks/joint_space.py --planar-seeds` (single-threaded torch). The "
         "setup of the shapes table in `joint_space.md`: each shape's standard letter scene "
         "(circle r = 3 mm on the demo mean at t = 15, safety radius 1 mm), `robot=planar_2link "
-        "space=joint`, the arm's standard base, default config with `window.consensus=global` "
-        "(the joint-space default, `auto`); `seed=k` seeds the optimiser (generator k) and the "
-        "1000 metric samples (generator k + 1); the demos' IK is the same for every seed. "
-        "Seed 0 is the `global` column of `joint_space.md`. A run whose status is not "
+        "space=joint`, the arm's standard base, default config (`window.consensus=global` is "
+        "passed too; only optimizer=gaussian uses it); `seed=k` seeds the optimiser (generator "
+        "k) and the 1000 metric samples (generator k + 1); the demos' IK is the same for every "
+        "seed. Seed 0 is the shapes table of `joint_space.md`. A run whose status is not "
         "`max_iterations`/`converged` is marked with it (`infeasible`: not one penalty-free "
         "rollout in the last iterations).",
         "",
