@@ -181,6 +181,18 @@ class SmoothDeformation:
         return (self.centres[:, None] - steps[None]).abs().amin(-1) <= self.reach
 
 
+def _rollouts(
+    family: SmoothDeformation,
+    theta: Tensor,
+    u: Tensor,
+    project: Callable[[Tensor], Tensor] | None,
+    steps: slice | Tensor = slice(None),
+) -> Tensor:
+    """(R, M) deviations -> (R, T', D) rollouts of q_theta at `steps`, projected if asked."""
+    x = family.apply(theta, u)[:, steps]
+    return x if project is None else project(x)
+
+
 def _strata(r: Tensor, n: int, generator: torch.Generator | None) -> tuple[Tensor, Tensor]:
     """(R, T) rewards of R rollouts -> the rollouts the update fits, (R',) indices, and
     their weights (R',), summing to 1.
@@ -248,10 +260,7 @@ def _maximise(
     def closure() -> Tensor:
         opt.zero_grad()
         theta = full(v)
-        x = family.apply(theta, u)[:, steps]
-        if project is not None:
-            x = project(x)
-        r = reward_fn(x)
+        r = reward_fn(_rollouts(family, theta, u, project, steps))
         if not r.requires_grad:
             raise UserInputError(
                 "optimizer.policy=deformation needs a reward that torch autograd can "
@@ -301,9 +310,7 @@ def optimize_deformation(
         iteration_start = time.perf_counter()
         u = family.sample_deviations(rollouts, generator)
         with torch.no_grad():
-            x = family.apply(theta, u)
-            if project is not None:
-                x = project(x)
+            x = _rollouts(family, theta, u, project)
             r = reward_fn(x)
         check_reward(r, (rollouts, demos.T))
         total_reward = float(r.sum(-1).mean())
@@ -397,9 +404,7 @@ def _settled(
     objective = []
     with torch.no_grad():
         for theta in (before, recent):
-            x = family.apply(theta, u)
-            if project is not None:
-                x = project(x)
-            objective.append(float(reward_fn(x).sum(-1).mean()) - B * float(family.kl(theta)))
+            reward = float(reward_fn(_rollouts(family, theta, u, project)).sum(-1).mean())
+            objective.append(reward - B * float(family.kl(theta)))
     gain = objective[1] - objective[0]
     return gain <= _PROGRESS * max(objective[1] - start, 0.0)
