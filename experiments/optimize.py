@@ -44,7 +44,8 @@ With a robot (``robot=planar_2link | kuka_iiwa14 | urdf``, torch_demoopt/tasks/j
   the joint-space ProMP conditioned on the IK of each goal, `JOINT_CONDITIONED_KEYS`);
   result.pt the distributions over *normalised* joint trajectories (as optimised) and in
   ``extra["robot"]`` the normalisation, the joint-space demos and the final distribution in
-  rad; figures demos, dofs (rad), ee_paths, curves (+ promp_dofs, views) and ``arm.gif``.
+  rad; figures demos, dofs (rad), ee_paths, curves (+ promp_dofs, views) and ``arm.gif``
+  (+ ``arm_box_<k>.gif`` per conditioned box, grasp and drop marked).
 
 ``method=stomp`` runs the STOMP baseline on the task's problem instead
 (torch_demoopt/tasks/stomp_run.py), in task space.
@@ -247,8 +248,11 @@ def _demos_dict(demos) -> dict:
     }
 
 
-def _save_arm_gif(run_dir: Path, setup, q, problem, title: str) -> None:
-    """``arm.gif``: the arm following joint trajectory q (T, D) [rad] (cut at the limits)."""
+def _save_arm_gif(
+    run_dir: Path, setup, q, problem, title: str, name: str = "arm.gif", marks=None
+) -> None:
+    """``arm.gif`` (or `name`): the arm following joint trajectory q (T, D) [rad] (cut at
+    the limits), with optional marked points ({label: (dim,) [world units]})."""
     from torch_demoopt.costs.joint_limits import clip_to_limits
     from torch_demoopt.tasks.joint import link_points
     from torch_demoopt.viz.animation import animate_arm, save_gif
@@ -256,9 +260,29 @@ def _save_arm_gif(run_dir: Path, setup, q, problem, title: str) -> None:
     lo, hi = setup.limits
     links = link_points(setup, clip_to_limits(q.detach(), lo.to(q), hi.to(q)))  # (T, L, dim)
     anim = animate_arm(
-        links, problem.scene, problem.sdf, problem.demos.positions, title=f"{setup.name}: {title}"
+        links,
+        problem.scene,
+        problem.sdf,
+        problem.demos.positions,
+        title=f"{setup.name}: {title}",
+        marks=marks,
     )
-    save_gif(anim, run_dir / "arm.gif")
+    save_gif(anim, run_dir / name)
+
+
+def _save_conditioned_gifs(run_dir: Path, setup, stage, problem, T: int) -> None:  # noqa: N803
+    """``arm_box_<k>.gif``: the arm following the mean of each conditioned joint-space ProMP,
+    the grasp (the demos' mean start) and the drop (the goal) marked."""
+    from torch_demoopt.promp.pipeline import trajectory_gaussian
+
+    grasp = problem.demos.positions[:, 0].mean(0)
+    for key, promp in stage.conditioned.items():
+        q = trajectory_gaussian(promp, T).mean  # (T, D) [rad]
+        marks = {"grasp": grasp, "drop": stage.goals[key]}
+        label = key.replace("_", " ")
+        _save_arm_gif(
+            run_dir, setup, q, problem, f"ProMP conditioned on {label}", f"arm_{key}.gif", marks
+        )
 
 
 def task_space_robot(conf, setup, result, sdf, metrics: dict, device):
@@ -351,6 +375,8 @@ def run_joint(conf, task_problem, setup, run_dir: Path, config_dict: dict) -> di
             _save_arm_gif(
                 run_dir, setup, final_q.mean, task_problem, "optimised mean (joint space)"
             )
+            if stage is not None:
+                _save_conditioned_gifs(run_dir, setup, stage, task_problem, T)
 
         extra = {
             "demonstrations": _demos_dict(task_problem.demos),
@@ -390,6 +416,15 @@ def joint_promp_stage(conf, jt, result, metrics: dict, tb, device):
     for key, m in cond.items():
         for w in m.get("warnings", []):
             log.warning("%s: %s", key, w)
+        if m.get("reachable") is False:
+            log.warning(
+                "%s is out of reach: no arm posture within robot.max_ik_residual of it keeps "
+                "every sphere clear of the obstacles (best clearance %.3f m); its conditioned "
+                "ProMP is kept but collides (metrics.json conditioned.%s.reachable = false).",
+                key,
+                m["best_clearance"],
+                key,
+            )
     metrics["conditioned"] = cond
     tb.log_scalars(0, {k.replace(".", "/"): v for k, v in _flat_conditioned(metrics).items()})
     log.info(

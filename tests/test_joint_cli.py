@@ -189,6 +189,10 @@ def test_kuka_joint_space_metrics_and_conditioning(kuka_run):
     for name in ("demos", "dofs", "ee_paths", "curves", "promp_dofs", "views"):
         assert (kuka_run / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
     assert (kuka_run / "arm.gif").is_file()
+    assert (kuka_run / "arm_box_4.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    # the goal posture was searched by whole-arm clearance (robot.clearance_ik)
+    assert box["reachable"] in (True, False) and box["best_clearance"] is not None
+    assert box["ee_start_error"] < 0.01  # [m]: the start is held at the grasp
 
 
 def test_kuka_joint_trajectories_reach_the_demos_by_pytorch_kinematics(kuka_run):

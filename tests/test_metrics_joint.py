@@ -146,3 +146,22 @@ def test_joint_conditioned_jerk_ratio_against_the_same_samples(planar):
     none = joint_conditioned_metrics(prob, cond, None, goal, T, torch.Generator().manual_seed(2), n)
     assert none["jerk_ratio"] is None and none["kl_to_demos"] is None
     assert none["collision_free_rate"] == m["collision_free_rate"]  # p_g's samples come first
+
+
+def test_joint_conditioned_reports_what_the_goal_search_found(planar):
+    """An unreachable goal (issue 15) is marked, with the search's best clearance; without a
+    search the three entries are null."""
+    from torch_demoopt.promp.pipeline import ProMPConfig, promp_from_distribution
+
+    prob, _, _, final, _ = planar
+    cond = promp_from_distribution(prob.joint_distribution(final), ProMPConfig(n_basis=6))
+    goal = prob.demos_task[:, -1].mean(0)
+    gen = torch.Generator().manual_seed(2)
+    plain = joint_conditioned_metrics(prob, cond, None, goal, T, gen, 50)
+    assert (plain["reachable"], plain["best_clearance"], plain["goal_ik_error"]) == (None,) * 3
+    found = {"reachable": False, "best_clearance": -0.031, "goal_ik_error": 2e-9}
+    m = joint_conditioned_metrics(prob, cond, None, goal, T, gen, 50, reach=found)
+    assert tuple(k for k in m if k != "warnings") == JOINT_CONDITIONED_KEYS
+    assert m["reachable"] is False and m["best_clearance"] == -0.031
+    assert m["goal_ik_error"] == 2e-9
+    json.dumps(m, allow_nan=False)

@@ -86,7 +86,11 @@ joint-space ProMP conditioned on its end effector reaching goal g at z_g
 g|| [world units], ``ee_start_error`` = ||ee(mean of p_g at 0) - mean of the demos' start||
 [world units], ``kl_to_demos`` and ``jerk_ratio`` (against the demos' joint ProMP
 conditioned the same way; the jerk of joint samples cut at the limits, averaged over
-joints, as `joint_metrics`' ``jerk_ratio``), ``end_std`` [rad].
+joints, as `joint_metrics`' ``jerk_ratio``), ``end_std`` [rad]. With whole-arm-aware IK
+(``robot.clearance_ik``) the goal posture is searched by clearance first
+(`robots.ik.clearance_posture`): ``reachable`` (true when a posture within
+``robot.max_ik_residual`` of g keeps every sphere clear of the obstacles), its
+``best_clearance`` and ``goal_ik_error`` [world units]; all three null without the search.
 
 Task space with a robot (`task_ik_metrics`, keys `TASK_IK_KEYS`, added to the task-space
 keys): the optimised distribution's mean and ``robot.ik_samples`` samples mapped to joints
@@ -191,6 +195,9 @@ JOINT_CONDITIONED_KEYS = (
     "kl_to_demos",
     "jerk_ratio",
     "end_std",
+    "reachable",
+    "best_clearance",
+    "goal_ik_error",
 )
 
 TASK_IK_KEYS = (
@@ -454,6 +461,8 @@ def conditioned_metrics(
         generator: randomness of the samples (p_g first, then d_g).
         n_samples: samples drawn from p_g and from d_g.
         phase: phase at which the goal was observed.
+        reach: what the clearance search of the goal posture found ({"reachable": bool,
+            "best_clearance": m, "goal_ik_error": m}), or None (no search: null).
     """
     from torch_demoopt.promp.pipeline import trajectory_gaussian
 
@@ -641,6 +650,7 @@ def joint_conditioned_metrics(
     generator: torch.Generator | None = None,
     n_samples: int = 1000,
     phase: float = 1.0,
+    reach: dict | None = None,
 ) -> dict:
     """Metrics of one joint-space ProMP conditioned on a goal configuration (module
     docstring, `JOINT_CONDITIONED_KEYS`).
@@ -655,6 +665,8 @@ def joint_conditioned_metrics(
         generator: randomness of the samples (p_g first, then the reference).
         n_samples: samples drawn from p_g and from the reference.
         phase: phase at which the goal was observed.
+        reach: what the clearance search of the goal posture found ({"reachable": bool,
+            "best_clearance": m, "goal_ik_error": m}), or None (no search: null).
     """
     from torch_demoopt.promp.pipeline import trajectory_gaussian
     from torch_demoopt.robots.frames import end_effector_positions
@@ -693,8 +705,13 @@ def joint_conditioned_metrics(
             "kl_to_demos": None if ref is None else p.kl(ref),
             "jerk_ratio": jerk,
             "end_std": var_g[0].sum().sqrt(),
+            "best_clearance": None if reach is None else reach["best_clearance"],
+            "goal_ik_error": None if reach is None else reach["goal_ik_error"],
         }
-    return _finite_section(out, JOINT_CONDITIONED_KEYS, warns)
+    keys = [k for k in JOINT_CONDITIONED_KEYS if k != "reachable"]
+    res = _finite_section(out, keys, warns)
+    res["reachable"] = None if reach is None else bool(reach["reachable"])
+    return {k: res[k] for k in (*JOINT_CONDITIONED_KEYS, *res.keys() - set(JOINT_CONDITIONED_KEYS))}
 
 
 def task_ik_metrics(

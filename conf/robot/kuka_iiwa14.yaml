@@ -40,18 +40,21 @@ safety_radius: 0.03
 min_joint_std: 0.01    # [rad]
 ik_samples: 100
 # End-effector goal term of the joint-space reward (tasks/joint.py, module docstring):
-# penalty 100 per step and std beyond 3 std (Mahalanobis) of the demos' end points (the
-# drop, step -1). Without it the arm got around the obstacles of B and D by moving the
-# flange 0.15 / 0.34 m off the demos' end. Not at the grasp (step 0) by default: on D the
-# demos' grasp posture collides (forearm against the box) and the hinge there collapsed
-# the start variance onto the hinge's border (KL to d 1177 instead of 803; re-measured:
-# 935 instead of 788, and B's whole-arm collision-free 0.000 at seeds 1-2). The price: in
-# B and D the motion starts 0.21 / 0.15 m from the grasp (metrics.json ee_start_error;
-# README, "Joint space").
+# penalty 100 per step and std beyond 3 std (Mahalanobis) of the demos' positions at the
+# grasp (step 0) and the drop (step -1). Without it the arm got around the obstacles of B
+# and D by moving the flange 0.15 / 0.34 m off the demos' end, and (with plain IK) started
+# 0.15-0.21 m from the grasp. The start term needs clearance_ik: with plain IK the demos'
+# grasp posture collides in B and D and the hinge collapsed the start variance.
 goal_weight: 100.0
 goal_threshold: 3.0
-goal_steps: [-1]
+goal_steps: [0, -1]
 goal_min_std: 0.005  # [m], added to the demos' spread at those steps
 # ProMP stage: re-optimise each conditioned ProMP against the whole-arm reward (iterations;
 # tasks/joint.py refine_conditioned). Box 4 whole-arm c.-f. on C: 0.476 -> 0.999.
 refine_iterations: 30
+# Whole-arm-aware IK of the demonstrations (robots/ik.py ClearanceIK, issue 15): the grasp
+# posture from a clearance search over 256 starts, every demo posture moved in the arm's
+# null space towards 6 cm sphere clearance; the conditioned ProMPs' goal postures are
+# searched the same way. With plain IK (null) every demo's grasp posture collides in B and
+# D (forearm 3-6 cm inside the obstacle) and the arm never reaches the ball.
+clearance_ik: 0.06     # [m]

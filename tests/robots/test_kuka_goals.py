@@ -187,23 +187,32 @@ def _compose(overrides):
     return cfg
 
 
-def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_the_goal():
+def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_both_ends():
     """The demos' ProMP conditioned on box 4 runs the arm into setting B's wall;
-    `refine_conditioned` (at most 30 iterations) gets it clear and keeps the hand on the box."""
+    `refine_conditioned` (at most 30 iterations) gets it clear and keeps the hand on the box
+    at the end and on the grasp at the start (issue 15)."""
     from torch_demoopt.costs.joint_limits import clip_to_limits
     from torch_demoopt.costs.robot_obstacle import robot_collision_free
     from torch_demoopt.promp.pipeline import promp_from_distribution, trajectory_gaussian
     from torch_demoopt.tasks import TASKS, build_joint_task
-    from torch_demoopt.tasks.joint import condition_on_end_effector, refine_conditioned
+    from torch_demoopt.tasks.joint import (
+        condition_on_end_effector,
+        held_start,
+        refine_conditioned,
+    )
 
     cfg = _compose(["scene=pick_place_b", "robot=kuka_iiwa14", "space=joint"])
     jt = build_joint_task(cfg, TASKS[cfg.task.name](cfg))
     prob = jt.joint
     goal = jt.goals[3]  # box 4, never demonstrated
     demos = promp_from_distribution(prob.demo_dist_joint, cfg.promp)
-    conditioned = condition_on_end_effector(demos, jt.setup, goal, cfg.promp.observation_std)
+    grasp = held_start(cfg, jt)  # the kuka's goal_steps hold step 0: the demos' mean start
+    assert grasp is not None
+    std = cfg.promp.observation_std
+    conditioned = condition_on_end_effector(demos, jt.setup, goal, std)
+    conditioned = condition_on_end_effector(conditioned, jt.setup, grasp, std, phase=0.0)
     refined, result = refine_conditioned(
-        cfg, jt, conditioned, goal, torch.Generator().manual_seed(0)
+        cfg, jt, conditioned, goal, torch.Generator().manual_seed(0), start=grasp
     )
     assert 1 <= result.iterations <= cfg.robot.refine_iterations == 30  # a cap
     sdf = prob.base.sdf_in_base(prob.sdf)
@@ -214,11 +223,12 @@ def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_the_goal():
         q = trajectory_gaussian(promp, T).sample(300, g)  # (n, T, D) [rad]
         q = clip_to_limits(q, prob.lower, prob.upper)
         free = robot_collision_free(q, prob.spheres, sdf).double().mean()
-        end = end_effector_world(jt.setup, q.mean(0)[-1])  # the mean's end point
-        return float(free), float((end - goal).norm())
+        ends = end_effector_world(jt.setup, q.mean(0)[[0, -1]])  # the mean's ends
+        return float(free), float((ends[1] - goal).norm()), float((ends[0] - grasp).norm())
 
-    free_before, _ = clear_and_end(conditioned)
-    free_after, err_after = clear_and_end(refined)
+    free_before, _, _ = clear_and_end(conditioned)
+    free_after, err_after, start_after = clear_and_end(refined)
     assert free_before < 0.1  # the conditioning alone goes through the wall (0.00)
     assert free_after > 0.8  # measured 0.93 from this start, the demos' ProMP
     assert err_after < 0.01  # [m]: still at the box
+    assert start_after < 0.01  # [m]: and still at the grasp

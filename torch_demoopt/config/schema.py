@@ -203,6 +203,10 @@ class RobotConfig:
         term at the conditioned goal (`goal_threshold` x ``promp.observation_std``), with
         the conditioned distribution itself as d and start (tasks/joint.py
         `refine_conditioned`); 0 switches it off.
+    clearance_ik: URDF chains: whole-arm-aware IK of the demonstrations
+        (`robots.ik.ClearanceIK`): the grasp posture found by a clearance search over many
+        starts and every posture moved in the arm's null space for a sphere clearance of
+        this much [world units]; null: plain IK from q0.
     """
 
     name: str = "none"
@@ -230,6 +234,7 @@ class RobotConfig:
     goal_steps: list[int] = field(default_factory=lambda: [0, -1])
     goal_min_std: float = 0.005
     refine_iterations: int = 0
+    clearance_ik: Optional[float] = None  # noqa: UP045
 
 
 @dataclass

@@ -10,7 +10,14 @@ world. The joint-space optimisation problem built from them (with the whole-arm 
 
 from torch_demoopt.robots.chain import IIWA14_URDF, ChainFK, JointSpec, KinematicChain
 from torch_demoopt.robots.frames import BaseFrame, end_effector_positions
-from torch_demoopt.robots.ik import IKResult, ik_trajectories, nominal_configuration, solve_ik
+from torch_demoopt.robots.ik import (
+    ClearanceIK,
+    IKResult,
+    clearance_posture,
+    ik_trajectories,
+    nominal_configuration,
+    solve_ik,
+)
 from torch_demoopt.robots.planar import Planar2Link
 from torch_demoopt.robots.spheres import (
     IIWA14_SPHERES,
@@ -28,12 +35,14 @@ __all__ = [
     "IIWA14_URDF",
     "PLANAR_LINKS",
     "ChainFK",
+    "ClearanceIK",
     "IKResult",
     "JointSpec",
     "KinematicChain",
     "Planar2Link",
     "RobotSpheres",
     "SphereSpec",
+    "clearance_posture",
     "end_effector_positions",
     "fit_spheres",
     "ik_trajectories",

@@ -38,7 +38,14 @@ from torch_demoopt.errors import UserInputError
 from torch_demoopt.robots.chain import KinematicChain
 from torch_demoopt.robots.planar import Planar2Link
 
-__all__ = ["IKResult", "ik_trajectories", "nominal_configuration", "solve_ik"]
+__all__ = [
+    "ClearanceIK",
+    "IKResult",
+    "clearance_posture",
+    "ik_trajectories",
+    "nominal_configuration",
+    "solve_ik",
+]
 
 
 @dataclass
@@ -54,6 +61,8 @@ class IKResult:
         and they were re-solved from random starts. When only some are, all are re-solved
         from the first point of a restarted one (one branch for all) if that succeeds;
         otherwise the flagged ones may lie on another IK branch than the rest.
+    clearance: (K, T) smallest sphere clearance of each posture [m] (with a
+        `ClearanceIK` only, else None).
     """
 
     q: torch.Tensor
@@ -61,6 +70,7 @@ class IKResult:
     rotation_residual: torch.Tensor | None = None
     iterations: torch.Tensor | None = None
     restarted: torch.Tensor | None = None
+    clearance: torch.Tensor | None = None
 
     def __iter__(self):
         return iter((self.q, self.residual))
@@ -247,6 +257,7 @@ def ik_trajectories(
     elbow: str | None = None,
     restarts: int = 16,
     generator: torch.Generator | None = None,
+    clearance: ClearanceIK | None = None,
 ) -> IKResult:
     """Joint trajectories reaching end-effector positions, warm-started along time.
 
@@ -269,6 +280,9 @@ def ik_trajectories(
             (each re-solved along time from each start; the sweep with the smallest worst
             error is kept, see `IKResult.restarted`). 0 disables.
         generator: randomness of the restarts (default: a fixed seed, so results repeat).
+        clearance: chain, position targets only: choose the first posture and the null
+            space of every point by whole-arm clearance (`ClearanceIK`); a sweep that
+            gets stuck falls back to the plain one.
 
     Returns:
         `IKResult` with q (K, T, D) within the limits and residual (K, T) [m].
@@ -299,8 +313,33 @@ def ik_trajectories(
             )
     kw = dict(tol=tol, damping=damping, orientation_weight=orientation_weight)
     sweep = dict(max_iters=max_iters, first_max_iters=first_max_iters, kw=kw)
-    if restarts > 0 and generator is None:
+    if generator is None and (restarts > 0 or clearance is not None):
         generator = torch.Generator(device=p.device).manual_seed(0)
+    if clearance is not None:
+        if rot is not None:
+            raise UserInputError(
+                "clearance-aware IK moves the arm in the null space of the position task; "
+                "it cannot hold an orientation as well: drop orientation= or clearance=."
+            )
+        q, r = _clear_sweep(
+            robot,
+            p,
+            _start(robot, q0, K, p),
+            clearance,
+            generator,
+            max_iters,
+            first_max_iters,
+            tol,
+        )
+        if float(r.max()) <= 1e3 * tol:
+            with torch.no_grad():
+                c = clearance.clearance(q.reshape(K * T, -1)).amin(-1).reshape(K, T)
+            return IKResult(
+                q=q,
+                residual=r,
+                clearance=c,
+                restarted=torch.zeros(K, dtype=torch.bool, device=p.device),
+            )
     q, r, rr, iters = _sweep(robot, p, rot, _start(robot, q0, K, p), restarts, generator, **sweep)
     restarted = torch.zeros(K, dtype=torch.bool, device=p.device)
     # a warm-started sweep can run a joint into its limit and get stuck there for the rest
@@ -421,3 +460,178 @@ def _planar_ik(arm: Planar2Link, p: torch.Tensor, q0, elbow) -> IKResult:
         iterations=torch.zeros(T, dtype=torch.long),
         restarted=torch.zeros(K, dtype=torch.bool, device=p.device),
     )
+
+
+# ------------------------------------------------------------- whole-arm-aware IK (issue 15)
+
+
+@dataclass
+class ClearanceIK:
+    """How `ik_trajectories` uses the arm's null space to keep the whole arm clear.
+
+    Position-only IK of a 7-joint arm leaves four joints free. Plain DLS fills them with
+    the smallest change from the start, which in a cluttered scene can put the forearm
+    into an obstacle the hand is far from (pick-and-place D: every demo's grasp posture
+    had its forearm 5 cm inside the turned box). With a `ClearanceIK`, each solved point
+    is then moved inside the null space of the position task (the hand stays where it
+    is) to lower
+
+        f(q) = sum_p tau softplus((goal - c_p(q)) / tau)            (sphere p too close)
+               + sum_i max(limit_margin - m_i(q), 0)^2                (joint i near a limit)
+               + (continuity / 2) |q - q_prev|^2                      (t > 0: stay near t-1)
+
+    with c_p the clearance of sphere p (`clearance`) and m_i the distance of joint i to
+    its nearer limit. Steps are projected on the null space, normalised to at most `step`
+    rad, re-solved onto the target by DLS and kept only when f falls (a backtracking
+    line search per point). The first point is searched from `starts` random
+    configurations as well as from q0, in one batch (`clearance_posture`); every
+    trajectory then starts from the chosen posture, so that all demos lie on one branch.
+
+    clearance: (B, D) joint angles [rad] -> (B, P) clearance of every sphere [m]
+        (`costs.robot_obstacle.robot_clearance` with the scene's distance field in the
+        base frame); differentiable in q.
+    goal: clearance beyond which a sphere costs nothing [m].
+    tau: softness of the hinge [m].
+    continuity: weight of the step from the previous time step [1/rad^2 in units of f].
+    limit_margin: band inside the joint limits that costs [rad].
+    iterations: line-search steps per point (the first point: 3x).
+    step: largest joint change of one step [rad].
+    starts: random starts of the first point's search.
+    distance_cost: clearance one radian away from the seed posture must gain to be
+        chosen in `clearance_posture` [m/rad].
+    """
+
+    clearance: object
+    goal: float = 0.06
+    tau: float = 0.005
+    continuity: float = 2.0
+    limit_margin: float = 0.15
+    iterations: int = 30
+    step: float = 0.05
+    starts: int = 256
+    distance_cost: float = 0.02
+
+    def objective(self, chain, q, q_ref):
+        """(B, D) [rad] -> (f (B,), smallest sphere clearance (B,) [m])."""
+        c = self.clearance(q)  # (B, P)
+        f = (self.tau * torch.nn.functional.softplus((self.goal - c) / self.tau)).sum(-1)
+        lo, hi = chain.limits
+        m = torch.minimum(q - lo.to(q), hi.to(q) - q)
+        f = f + (torch.relu(self.limit_margin - m) ** 2).sum(-1)
+        if q_ref is not None:
+            f = f + 0.5 * self.continuity * ((q - q_ref) ** 2).sum(-1)
+        return f, c.amin(-1)
+
+
+def _null_space_descent(chain, target, q, how: ClearanceIK, q_ref, iterations, tol):
+    """Lower `how.objective` of (B, D) solutions of (B, 3) targets inside the null space."""
+    lo, hi = chain.limits
+    lo, hi = lo.to(q), hi.to(q)
+    B, D = q.shape
+    eye = torch.eye(D, dtype=q.dtype, device=q.device)
+    eye3 = torch.eye(3, dtype=q.dtype, device=q.device)
+    alpha = torch.full((B,), how.step, dtype=q.dtype, device=q.device)
+    for _ in range(iterations):
+        with torch.enable_grad():
+            qq = q.detach().requires_grad_(True)
+            f, _ = how.objective(chain, qq, q_ref)
+            (g,) = torch.autograd.grad(f.sum(), qq)
+        f = f.detach()
+        J = chain.kernel.jacobian(q)[:, :3]  # (B, 3, D) position rows
+        JJ = J @ J.transpose(-1, -2) + 1e-9 * eye3
+        N = eye - J.transpose(-1, -2) @ torch.linalg.solve(JJ, J)  # (B, D, D) projector
+        d = -(N @ g.unsqueeze(-1)).squeeze(-1)
+        d = d / d.abs().amax(-1, keepdim=True).clamp_min(1e-12)
+        q_new = torch.minimum(torch.maximum(q + alpha[:, None] * d, lo), hi)
+        q_new, r, _, _ = solve_ik(chain, target, q_new, tol=tol, max_iters=20)
+        with torch.no_grad():
+            f_new, _ = how.objective(chain, q_new, q_ref)
+        ok = (f_new < f - 1e-12) & (r <= max(10 * tol, 1e-6))
+        q = torch.where(ok[:, None], q_new, q)
+        alpha = torch.where(ok, (alpha * 1.5).clamp(max=how.step), alpha * 0.5)
+        if float(alpha.max()) < 1e-4:
+            break
+    return q
+
+
+def clearance_posture(
+    chain: KinematicChain,
+    target: torch.Tensor,
+    q_seed: torch.Tensor,
+    how: ClearanceIK,
+    generator: torch.Generator | None = None,
+    tol: float = 1e-7,
+    max_iters: int = 500,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The clearest posture reaching one position, searched from many starts in one batch.
+
+    IK of `target` from `q_seed` and from ``how.starts`` random configurations, each then
+    moved in the null space (`ClearanceIK`). The posture with the best score wins:
+
+        score = min(c, how.goal) - how.distance_cost * |q - q_seed|
+
+    with c its smallest sphere clearance (beyond ``how.goal`` enough is enough), among
+    those at least ``how.limit_margin / 3`` inside every joint limit. So the search keeps
+    the seed's branch where that branch is clear, and pays for a jump to another branch
+    only with clearance (1 rad of joint change against ``distance_cost`` metres): a far
+    clear branch makes the conditioned ProMP swing through its joint limits (measured).
+
+    Args:
+        chain: the robot.
+        target: (3,) end-effector position [m], base frame.
+        q_seed: (D,) configuration to stay near [rad].
+        how: the clearance objective.
+        generator: randomness of the starts.
+
+    Returns:
+        q (D,) [rad], its smallest sphere clearance () [m], its position residual () [m],
+        and the largest smallest-clearance of all postures searched () [m] (> 0: some
+        posture reaching the target keeps the whole arm clear, even if not the chosen one).
+    """
+    if generator is None:
+        generator = torch.Generator(device=q_seed.device).manual_seed(0)
+    seed = q_seed.reshape(1, -1)
+    cand = torch.cat([seed, _random_starts(chain, how.starts, generator, seed)])  # (1+S, D)
+    tgt = target.reshape(1, 3).expand(cand.shape[0], 3)
+    cand, r, _, _ = solve_ik(chain, tgt, cand, tol=tol, max_iters=max_iters)
+    solved = r <= r.min().clamp_min(max(10 * tol, 1e-6))
+    cand, tgt = cand[solved], tgt[solved]
+    # each candidate stays near its own IK solution (the continuity term): the hinge's soft
+    # tail would otherwise let the descent wander far through the null space
+    cand = _null_space_descent(chain, tgt, cand, how, cand.clone(), 3 * how.iterations, tol)
+    with torch.no_grad():
+        _, c = how.objective(chain, cand, None)
+    lo, hi = chain.limits
+    inside = torch.minimum(cand - lo.to(cand), hi.to(cand) - cand).amin(-1)  # (C,) [rad]
+    score = c.clamp(max=how.goal) - how.distance_cost * (cand - seed).norm(dim=-1)
+    score = torch.where(inside >= how.limit_margin / 3, score, score - 1e3)
+    best = int(score.argmax())
+    res = _error(chain, cand[best : best + 1], tgt[:1], None, 0.0)[1][0]
+    return cand[best], c[best], res, c.max()
+
+
+def _clear_start(chain, target, q, how: ClearanceIK, generator, max_iters, tol):
+    """(K, 3) first points, (K, D) their solutions from q0 -> (K, D) one clear branch."""
+    K, D = q.shape
+    best, _, _, _ = clearance_posture(chain, target.mean(0), q[0], how, generator, tol, max_iters)
+    start, _, _, _ = solve_ik(
+        chain, target, best.expand(K, D).clone(), tol=tol, max_iters=max_iters
+    )
+    return _null_space_descent(chain, target, start, how, best.expand(K, D), how.iterations, tol)
+
+
+def _clear_sweep(chain, p, q, how: ClearanceIK, generator, max_iters, first_max_iters, tol):
+    """`_sweep` with every point moved in the null space by `how` (position targets)."""
+    qs, res = [], []
+    for t in range(p.shape[1]):
+        q_prev = q
+        q, r, _, _ = solve_ik(
+            chain, p[:, t], q, tol=tol, max_iters=first_max_iters if t == 0 else max_iters
+        )
+        if t == 0:
+            q = _clear_start(chain, p[:, 0], q, how, generator, first_max_iters, tol)
+        else:
+            q = _null_space_descent(chain, p[:, t], q, how, q_prev, how.iterations, tol)
+        qs.append(q)
+        res.append(_error(chain, q, p[:, t], None, 0.0)[1])
+    return torch.stack(qs, dim=1), torch.stack(res, dim=1)

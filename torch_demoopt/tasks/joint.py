@@ -50,8 +50,9 @@ joint-space optimisation keeps the hand on its goals):
 - **End-effector goal term** (``robot.goal_weight``, ``goal_threshold``, ``goal_steps``):
   the joint-space reward gets `costs.robot_obstacle.EndEffectorGoalReward` on the
   task-space demo distribution's marginals at the steps ``goal_steps`` (the KUKA's config:
-  the last step, the drop; at the grasp as well it collapsed D's start variance), a hinge
-  beyond ``goal_threshold`` Mahalanobis std. The KL to the joint-space
+  the grasp and the drop; with plain IK the grasp term collapsed D's start variance, with
+  the whole-arm-aware IK below it does not), a hinge beyond ``goal_threshold``
+  Mahalanobis std. The KL to the joint-space
   demos does not see the hand: on setting D the cheapest way for the arm around the box
   turned A1 by 0.4 rad and left the flange 0.34 m from the demos' end, outside their box
   line. A hinge (a penalty only outside the demos' goal region, as eq. 3.2 is one only
@@ -64,6 +65,14 @@ joint-space optimisation keeps the hand on its goals):
   runs the optimiser again, warm-started at the conditioned distribution and with it as
   d, on the whole-arm reward plus a goal term at the conditioned goal, so that the
   result stays near the conditioned ProMP where nothing collides.
+- **Whole-arm-aware IK** (``robot.clearance_ik``, issue 15; `robots.ik.ClearanceIK`): the
+  demos' grasp posture comes from a clearance search over many starts and every demo
+  posture is moved in the arm's null space away from the obstacles. In the ProMP stage
+  each goal posture is searched the same way (`robots.ik.clearance_posture`, from the
+  optimised mean's last posture); the ProMP is conditioned on it in joint space
+  (``GOAL_POSTURE_STD``) before the end-effector conditioning, then on the grasp at phase
+  0 (`held_start`), and the refinement holds both ends. The search says whether any
+  posture reaching the goal keeps the arm clear (``conditioned.box_k.reachable``).
 """
 
 from __future__ import annotations
@@ -101,6 +110,7 @@ __all__ = [
     "condition_on_end_effector",
     "end_effector_world",
     "goal_configurations",
+    "held_start",
     "joint_promp_stage",
     "link_points",
     "map_task_result",
@@ -422,9 +432,17 @@ def build_joint_task(cfg, task_problem, setup: RobotSetup | None = None) -> Join
         generator=g,
         min_joint_std=rc.min_joint_std,
         base=setup.base,
+        clearance_goal=_clearance_goal(rc.clearance_ik),
     )
     goal = demo_goal_reward(cfg, demos, setup)
     return JointTask(task=task_problem, setup=setup, joint=problem, goal=goal)
+
+
+def _clearance_goal(value) -> float | None:
+    """robot.clearance_ik, checked: None or a clearance > 0 [world units]."""
+    if value is None:
+        return None
+    return _check_number(value, "robot.clearance_ik [world units] (null: plain IK)", True)
 
 
 def _goal_settings(cfg) -> tuple[float, float]:
@@ -575,7 +593,9 @@ def condition_on_end_effector(
     return ProMP(promp.basis, w, 0.5 * (S_new + S_new.T), promp.sigma_y, promp.n_dofs)
 
 
-def refine_conditioned(cfg, jt: JointTask, conditioned, goal: Tensor, generator=None):
+def refine_conditioned(
+    cfg, jt: JointTask, conditioned, goal: Tensor, generator=None, start: Tensor | None = None
+):
     """Re-optimise a conditioned joint-space ProMP against the whole-arm reward (module
     docstring).
 
@@ -594,6 +614,8 @@ def refine_conditioned(cfg, jt: JointTask, conditioned, goal: Tensor, generator=
         conditioned: the conditioned `ProMP` [rad].
         goal: (dim,) the goal it was conditioned on [world units], world frame.
         generator: randomness of the rollouts; default seeded with ``seed``.
+        start: (dim,) where the motion starts [world units] (the grasp), held by the same
+            goal term at step 0; None: the start is free.
 
     Returns:
         (refined `ProMP` [rad] with the stage's basis settings, `OptimizationResult`).
@@ -614,11 +636,14 @@ def refine_conditioned(cfg, jt: JointTask, conditioned, goal: Tensor, generator=
     g = torch.as_tensor(goal, dtype=p_u.mean.dtype, device=p_u.mean.device)
     std = float(cfg.promp.observation_std)
     eye = torch.eye(g.shape[0], dtype=g.dtype, device=g.device)
+    steps, points = [T - 1], g[None]
+    if start is not None:
+        steps, points = [0, T - 1], torch.stack([torch.as_tensor(start).to(g), g])
     term = EndEffectorGoalReward(
         lambda q: end_effector_world(jt.setup, q),
-        [T - 1],
-        g[None],
-        (std**2 * eye)[None],
+        steps,
+        points,
+        (std**2 * eye).expand(len(steps), -1, -1),
         T,
         threshold=threshold,
         weight=weight,
@@ -687,6 +712,51 @@ def end_effector_world(setup: RobotSetup, q: Tensor) -> Tensor:
     return setup.base.to_world(end_effector_positions(setup.robot, q))
 
 
+#: std of the joint-space observation that moves a conditioned ProMP's end onto the clear
+#: goal posture before the end-effector conditioning [rad]; loose, so the arm keeps some
+#: null-space variance at the goal
+GOAL_POSTURE_STD = 0.01
+
+
+def held_start(cfg, jt: JointTask) -> Tensor | None:
+    """The demos' mean start [world units] when ``robot.goal_steps`` holds step 0, else None.
+
+    A conditioned ProMP is then conditioned on it at phase 0 as well, and its refinement
+    keeps it (`refine_conditioned`): the motion starts at the grasp.
+    """
+    steps = cfg.robot.goal_steps or []
+    if cfg.robot.goal_weight <= 0 or 0 not in [t % jt.joint.demos_task.shape[1] for t in steps]:
+        return None
+    return jt.task.demos.positions[:, 0].mean(0)
+
+
+def _toward_clear_goal(cfg, jt: JointTask, optimised, final_q, goal: Tensor):
+    """The optimised ProMP conditioned (loosely, in joint space) on the clearest posture
+    that reaches `goal`, searched from the optimised mean's last posture
+    (`robots.ik.clearance_posture`), and what the search found.
+
+    Returns:
+        (the ProMP, {"reachable": bool, "best_clearance": [world units], "goal_ik_error":
+        [world units]}); reachable means a posture within ``robot.max_ik_residual`` of the
+        goal whose spheres all keep a positive clearance exists.
+    """
+    from torch_demoopt.robots import clearance_posture
+
+    prob = jt.joint
+    g = torch.Generator(device=final_q.mean.device).manual_seed(cfg.seed)
+    target = jt.setup.base.to_base(goal.to(final_q.mean))
+    q_goal, _, res, best = clearance_posture(
+        jt.setup.robot, target, final_q.mean[-1], prob.clearance_ik, g
+    )
+    found = {
+        "reachable": bool(best > 0) and float(res) <= cfg.robot.max_ik_residual,
+        "best_clearance": float(best),
+        "goal_ik_error": float(res),
+    }
+    moved = optimised.condition(1.0, q_goal, sigma_obs=GOAL_POSTURE_STD**2)
+    return moved, found
+
+
 def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | None = None):
     """The ProMP stage in joint space (seed chapter 4 with a joint-space distribution).
 
@@ -733,14 +803,23 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     # the goal term of the refinement sits at the last step; a goal observed mid-motion
     # (promp.phase < 1) is left to the conditioning alone
     refine = n_refine > 0 and float(pc.phase) == 1.0
+    grasp = held_start(cfg, jt)
+    reach = {}
     for i in check_goal_ids(pc.condition_on, jt.goals.shape[0]):
         key, goal = goal_key(i), jt.goals[i - 1]
         start = time.perf_counter()
+        prior = optimised
+        if prob.clearance_ik is not None and float(pc.phase) == 1.0:
+            prior, reach[key] = _toward_clear_goal(cfg, jt, optimised, final_q, goal)
         conditioned[key] = condition_on_end_effector(
-            optimised, jt.setup, goal, pc.observation_std, pc.phase
+            prior, jt.setup, goal, pc.observation_std, pc.phase
         )
+        if grasp is not None:
+            conditioned[key] = condition_on_end_effector(
+                conditioned[key], jt.setup, grasp, pc.observation_std, 0.0
+            )
         if refine:
-            conditioned[key], _ = refine_conditioned(cfg, jt, conditioned[key], goal)
+            conditioned[key], _ = refine_conditioned(cfg, jt, conditioned[key], goal, start=grasp)
         elapsed += time.perf_counter() - start
         demos_conditioned[key] = condition_on_end_effector(
             demos, jt.setup, goal, pc.observation_std, pc.phase
@@ -755,6 +834,7 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
             generator,
             pc.samples,
             pc.phase,
+            reach.get(key),
         )
     stage = ProMPStage(
         optimised=optimised,

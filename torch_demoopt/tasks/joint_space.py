@@ -36,13 +36,17 @@ from torch_demoopt.costs.joint_limits import (
     clip_to_limits,
     joint_limit_rate,
 )
-from torch_demoopt.costs.robot_obstacle import RobotObstacleReward, robot_collision_free
+from torch_demoopt.costs.robot_obstacle import (
+    RobotObstacleReward,
+    robot_clearance,
+    robot_collision_free,
+)
 from torch_demoopt.distributions.fit import Regularization, fit_trajectory_gaussian, smooth_prior
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.robots.chain import KinematicChain
 from torch_demoopt.robots.frames import BaseFrame, end_effector_positions
-from torch_demoopt.robots.ik import IKResult, ik_trajectories
+from torch_demoopt.robots.ik import ClearanceIK, IKResult, ik_trajectories
 from torch_demoopt.robots.planar import Planar2Link
 from torch_demoopt.robots.spheres import RobotSpheres
 
@@ -165,6 +169,8 @@ class JointSpaceProblem:
     obstacle_reward: whole-arm reward of joint trajectories (N, T, D) [rad] -> (N, T).
     limit_reward: joint-limit penalty (N, T, D) [rad] -> (N, T), or None.
     sdf: the distance field of the obstacles [m], world frame.
+    clearance_ik: the whole-arm-aware IK the demos were solved with (`ClearanceIK`, base
+        frame), reused for the goal postures of the ProMP stage; None: plain IK.
     """
 
     robot: object
@@ -181,6 +187,7 @@ class JointSpaceProblem:
     obstacle_reward: RobotObstacleReward
     limit_reward: JointLimitReward | None
     sdf: SDF = field(repr=False)
+    clearance_ik: ClearanceIK | None = field(default=None, repr=False)
 
     @property
     def D(self) -> int:  # noqa: N802
@@ -291,6 +298,7 @@ def build_joint_space_problem(
     generator: torch.Generator | None = None,
     min_joint_std: float = 0.01,
     base=None,
+    clearance_goal: float | None = None,
 ) -> JointSpaceProblem:
     """IK the demos, fit d in joint space, normalise, and build the whole-arm reward.
 
@@ -322,6 +330,9 @@ def build_joint_space_problem(
             so they may still move smoothly. 0 switches this off.
         base: where the robot stands in the world: None (world = base frame), a (dim,)
             base position [m], a (dim+1, dim+1) homogeneous T_world_base or a `BaseFrame`.
+        clearance_goal: chain only: whole-arm-aware IK (`robots.ik.ClearanceIK`): the
+            demos' first posture is searched, and every posture moved in the arm's null
+            space, for a sphere clearance of this much [m]; None: plain IK from q0.
 
     Raises:
         UserInputError: bad shapes, or a demo point IK cannot reach within
@@ -349,8 +360,17 @@ def build_joint_space_problem(
         )
     if orientation is not None:
         orientation = frame.rotation_to_base(torch.as_tensor(orientation).to(demos_task))
+    sdf_base = frame.sdf_in_base(_lookup_grid(sdf))
+    how = None
+    if clearance_goal is not None and isinstance(robot, KinematicChain):
+        how = ClearanceIK(lambda q: robot_clearance(q, spheres, sdf_base), goal=clearance_goal)
     ik = ik_trajectories(
-        robot, frame.to_base(demos_task), q0=q0, orientation=orientation, generator=generator
+        robot,
+        frame.to_base(demos_task),
+        q0=q0,
+        orientation=orientation,
+        generator=generator,
+        clearance=how,
     )
     if max_ik_residual is not None and ik.max_residual > max_ik_residual:
         k, t, res = ik.worst()
@@ -391,7 +411,7 @@ def build_joint_space_problem(
     )
     obstacle = RobotObstacleReward(
         spheres,
-        frame.sdf_in_base(_lookup_grid(sdf)),
+        sdf_base,
         safety_radius,
         weight,
         self_collision_weight=self_collision_weight,
@@ -414,6 +434,7 @@ def build_joint_space_problem(
         obstacle_reward=obstacle,
         limit_reward=limit,
         sdf=sdf,
+        clearance_ik=how,
     )
 
 

@@ -74,6 +74,7 @@ def animate_arm(
     title: str = "",
     fps: float = 8.0,
     limits: tuple[Tensor, Tensor] | None = None,
+    marks: dict[str, Tensor] | None = None,
 ) -> FuncAnimation:
     """The arm moving through T configurations.
 
@@ -88,6 +89,8 @@ def animate_arm(
         fps: frames per second (used for the interval; `save_gif` takes its own).
         limits: optional (lower (dim,), upper (dim,)) of the drawn region; default the
             arm, the path and the demos with a 5 % margin.
+        marks: optional {label: (dim,) point [world units]} drawn as labelled markers,
+            e.g. the grasp and the drop.
 
     Returns:
         the `FuncAnimation` (one frame per time step); write it with `save_gif`.
@@ -104,6 +107,8 @@ def animate_arm(
     if demos is not None:
         dm = _np(demos)
         pts.append(dm.reshape(-1, dim))
+    mk = {k: _np(v).reshape(dim) for k, v in (marks or {}).items()}
+    pts += [v[None] for v in mk.values()]
     allp = np.concatenate(pts, 0)
     if limits is None:
         lo, hi = allp.min(0), allp.max(0)
@@ -133,6 +138,8 @@ def animate_arm(
         (arm,) = ax.plot([], [], "-o", color="tab:blue", lw=2.5, ms=4, mfc="navy", label="arm")
         (tr,) = ax.plot([], [], color="tab:green", lw=1.5, label="end effector")
         ax.plot(x[0, 0, h], x[0, 0, v], "ks", ms=7)  # the base
+        for (label, p), style in zip(mk.items(), ("*", "X", "P", "D"), strict=False):
+            ax.plot(p[h], p[v], style, color="tab:orange", ms=11, mec="k", label=label)
         ax.set_xlim(lo[h], hi[h])
         ax.set_ylim(lo[v], hi[v])
         ax.set_xlabel(_AXES[h])
