@@ -97,3 +97,26 @@ def test_clearance_ik_refuses_an_orientation_target(arm):
     p = chain.ee_position(Q0[None])[None]  # (1, 1, 3)
     with pytest.raises(UserInputError, match="orientation"):
         ik_trajectories(chain, p, q0=Q0, orientation=torch.eye(3, dtype=F64), clearance=how)
+
+
+def test_max_jump_keeps_the_goal_posture_on_the_seeds_branch(arm):
+    """`max_jump` (the ProMP stage's guard against far branches): only postures that near the
+    seed compete, besides the seed's own (descended) posture; reachability still looks at
+    every posture searched."""
+    chain, spheres = arm
+    target, plain, sdf = elbow_blocked(arm)
+    how = ClearanceIK(lambda q: robot_clearance(q, spheres, sdf), goal=0.06, starts=64)
+
+    def search(max_jump):
+        g = torch.Generator().manual_seed(0)
+        return clearance_posture(chain, target, plain, how, g, max_jump=max_jump)
+
+    free, clear_free, _, best_free = search(None)
+    own, clear_own, res, best = search(1e-9)  # nothing but the seed's own posture
+    near, _, _, _ = search(0.8)
+    assert float(clear_free) >= float(clear_own) > 0  # the elbow swings clear either way
+    assert float(res) < 1e-6
+    assert float(best) == float(best_free)
+    assert float((free - plain).norm()) > 0.8  # unrestricted, a farther, clearer branch wins
+    for q in (own, near):
+        assert float((q - plain).norm()) < float((free - plain).norm())

@@ -476,7 +476,7 @@ class ClearanceIK:
     is then moved inside the null space of the position task (the hand stays where it
     is) to lower
 
-        f(q) = sum_p tau softplus((goal - c_p(q)) / tau)            (sphere p too close)
+        f(q) = sum_p huber_tau(max(goal - c_p(q), 0)) / tau          (sphere p too close)
                + sum_i max(limit_margin - m_i(q), 0)^2                (joint i near a limit)
                + (continuity / 2) |q - q_prev|^2                      (t > 0: stay near t-1)
 
@@ -491,7 +491,8 @@ class ClearanceIK:
         (`costs.robot_obstacle.robot_clearance` with the scene's distance field in the
         base frame); differentiable in q.
     goal: clearance beyond which a sphere costs nothing [m].
-    tau: softness of the hinge [m].
+    tau: softness of the hinge [m]: quadratic within tau of the goal, linear beyond; no
+        gradient once a sphere is clear by `goal`, so a clear arm does not drift.
     continuity: weight of the step from the previous time step [1/rad^2 in units of f].
     limit_margin: band inside the joint limits that costs [rad].
     iterations: line-search steps per point (the first point: 3x).
@@ -514,7 +515,12 @@ class ClearanceIK:
     def objective(self, chain, q, q_ref):
         """(B, D) [rad] -> (f (B,), smallest sphere clearance (B,) [m])."""
         c = self.clearance(q)  # (B, P)
-        f = (self.tau * torch.nn.functional.softplus((self.goal - c) / self.tau)).sum(-1)
+        f = (
+            torch.nn.functional.huber_loss(
+                torch.relu(self.goal - c), torch.zeros_like(c), reduction="none", delta=self.tau
+            ).sum(-1)
+            / self.tau
+        )  # quadratic within tau of the goal, linear beyond, 0 when clear
         lo, hi = chain.limits
         m = torch.minimum(q - lo.to(q), hi.to(q) - q)
         f = f + (torch.relu(self.limit_margin - m) ** 2).sum(-1)
@@ -562,6 +568,7 @@ def clearance_posture(
     generator: torch.Generator | None = None,
     tol: float = 1e-7,
     max_iters: int = 500,
+    max_jump: float | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """The clearest posture reaching one position, searched from many starts in one batch.
 
@@ -582,6 +589,9 @@ def clearance_posture(
         q_seed: (D,) configuration to stay near [rad].
         how: the clearance objective.
         generator: randomness of the starts.
+        tol, max_iters: of the DLS solves.
+        max_jump: consider only postures within this joint distance of `q_seed` [rad]
+            (Euclidean over the joints), and the seed's own descended posture; None: any.
 
     Returns:
         q (D,) [rad], its smallest sphere clearance () [m], its position residual () [m],
@@ -596,15 +606,17 @@ def clearance_posture(
     cand, r, _, _ = solve_ik(chain, tgt, cand, tol=tol, max_iters=max_iters)
     solved = r <= r.min().clamp_min(max(10 * tol, 1e-6))
     cand, tgt = cand[solved], tgt[solved]
-    # each candidate stays near its own IK solution (the continuity term): the hinge's soft
-    # tail would otherwise let the descent wander far through the null space
-    cand = _null_space_descent(chain, tgt, cand, how, cand.clone(), 3 * how.iterations, tol)
+    cand = _null_space_descent(chain, tgt, cand, how, None, 3 * how.iterations, tol)
     with torch.no_grad():
         _, c = how.objective(chain, cand, None)
     lo, hi = chain.limits
     inside = torch.minimum(cand - lo.to(cand), hi.to(cand) - cand).amin(-1)  # (C,) [rad]
     score = c.clamp(max=how.goal) - how.distance_cost * (cand - seed).norm(dim=-1)
-    score = torch.where(inside >= how.limit_margin / 3, score, score - 1e3)
+    ok = inside >= how.limit_margin / 3
+    if max_jump is not None:
+        ok &= (cand - seed).norm(dim=-1) <= max_jump
+    ok[0] = True  # the seed's own (descended) posture always competes
+    score = torch.where(ok, score, score - 1e3)
     best = int(score.argmax())
     res = _error(chain, cand[best : best + 1], tgt[:1], None, 0.0)[1][0]
     return cand[best], c[best], res, c.max()

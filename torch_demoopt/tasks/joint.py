@@ -86,11 +86,12 @@ from torch import Tensor
 
 from torch_demoopt.config.schema import RobotConfig
 from torch_demoopt.costs.obstacle import _check_number
-from torch_demoopt.costs.robot_obstacle import EndEffectorGoalReward
+from torch_demoopt.costs.robot_obstacle import EndEffectorGoalReward, robot_clearance
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.robots import (
     IIWA14_SPHERES,
     IIWA14_URDF,
+    ClearanceIK,
     KinematicChain,
     Planar2Link,
     RobotSpheres,
@@ -716,6 +717,10 @@ def end_effector_world(setup: RobotSetup, q: Tensor) -> Tensor:
 #: goal posture before the end-effector conditioning [rad]; loose, so the arm keeps some
 #: null-space variance at the goal
 GOAL_POSTURE_STD = 0.01
+#: farthest the goal posture may lie from the optimised mean's last posture [rad]: a goal
+#: posture on a far branch made the conditioned ProMP swing the hand a metre up and back
+#: (box 5 of setting D, jerk ratio 54; within 1 rad: 4.6)
+GOAL_MAX_JUMP = 1.0
 
 
 def held_start(cfg, jt: JointTask) -> Tensor | None:
@@ -731,9 +736,9 @@ def held_start(cfg, jt: JointTask) -> Tensor | None:
 
 
 def _toward_clear_goal(cfg, jt: JointTask, optimised, final_q, goal: Tensor):
-    """The optimised ProMP conditioned (loosely, in joint space) on the clearest posture
-    that reaches `goal`, searched from the optimised mean's last posture
-    (`robots.ik.clearance_posture`), and what the search found.
+    """The optimised ProMP conditioned (in joint space, std ``GOAL_POSTURE_STD``) on the
+    clearest posture that reaches `goal` within ``GOAL_MAX_JUMP`` of the optimised mean's
+    last posture (`robots.ik.clearance_posture`), and what the search found.
 
     Returns:
         (the ProMP, {"reachable": bool, "best_clearance": [world units], "goal_ik_error":
@@ -746,7 +751,7 @@ def _toward_clear_goal(cfg, jt: JointTask, optimised, final_q, goal: Tensor):
     g = torch.Generator(device=final_q.mean.device).manual_seed(cfg.seed)
     target = jt.setup.base.to_base(goal.to(final_q.mean))
     q_goal, _, res, best = clearance_posture(
-        jt.setup.robot, target, final_q.mean[-1], prob.clearance_ik, g
+        jt.setup.robot, target, final_q.mean[-1], prob.clearance_ik, g, max_jump=GOAL_MAX_JUMP
     )
     found = {
         "reachable": bool(best > 0) and float(res) <= cfg.robot.max_ik_residual,
@@ -849,7 +854,8 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
 
 def map_task_result(cfg, setup: RobotSetup, final, sdf, generator: torch.Generator | None = None):
     """Space=task with a robot: IK of the optimised mean and ``robot.ik_samples`` samples
-    (seed Sec. 3.3.1, Fig. 3.18) and their robot metrics.
+    (seed Sec. 3.3.1, Fig. 3.18) and their robot metrics; whole-arm-aware
+    (`robots.ik.ClearanceIK`) with ``robot.clearance_ik`` set, as in joint space.
 
     Args:
         cfg: the experiment `Config` (read: robot.{ik_samples, max_ik_residual},
@@ -869,8 +875,19 @@ def map_task_result(cfg, setup: RobotSetup, final, sdf, generator: torch.Generat
     n = cfg.robot.ik_samples
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise UserInputError(f"robot.ik_samples={n!r} must be an integer >= 1.")
+    how = None
+    goal = _clearance_goal(cfg.robot.clearance_ik)
+    if goal is not None and isinstance(setup.robot, KinematicChain):
+        sdf_base = setup.base.sdf_in_base(sdf)
+        how = ClearanceIK(lambda q: robot_clearance(q, setup.spheres, sdf_base), goal=goal)
     mapped = task_result_to_joint(
-        setup.robot, final, n_samples=n, generator=generator, q0=setup.q0, base=setup.base
+        setup.robot,
+        final,
+        n_samples=n,
+        generator=generator,
+        q0=setup.q0,
+        base=setup.base,
+        clearance=how,
     )
     metrics = task_ik_metrics(
         mapped,

@@ -502,6 +502,7 @@ def task_result_to_joint(
     q0: Tensor | None = None,
     orientation: Tensor | None = None,
     base=None,
+    clearance: ClearanceIK | None = None,
 ) -> TaskToJoint:
     """Map a task-space trajectory distribution to joints by IK of its mean and samples.
 
@@ -513,6 +514,8 @@ def task_result_to_joint(
         q0: (D,) IK start of the first point [rad].
         orientation: (3, 3) end-effector orientation R_world_ee to hold (chain only).
         base: the robot's base pose, as in `build_joint_space_problem`.
+        clearance: whole-arm-aware IK (`ClearanceIK`, its clearance in the base frame) for
+            the mean and the samples; None: plain IK.
 
     Returns:
         `TaskToJoint`; each IK is warm-started along its trajectory, within the limits.
@@ -521,12 +524,22 @@ def task_result_to_joint(
     if orientation is not None:
         orientation = frame.rotation_to_base(torch.as_tensor(orientation).to(dist.mean))
     mean_ik = ik_trajectories(
-        robot, frame.to_base(dist.mean[None]), q0=q0, orientation=orientation, generator=generator
+        robot,
+        frame.to_base(dist.mean[None]),
+        q0=q0,
+        orientation=orientation,
+        generator=generator,
+        clearance=clearance,
     )
     with torch.no_grad():
         x = dist.sample(n_samples, generator)  # (n, T, dim) world frame
     # start every sample from the mean's first solution, so all land on the same branch
     samples_ik = ik_trajectories(
-        robot, frame.to_base(x), q0=mean_ik.q[0, 0], orientation=orientation, generator=generator
+        robot,
+        frame.to_base(x),
+        q0=mean_ik.q[0, 0],
+        orientation=orientation,
+        generator=generator,
+        clearance=clearance,
     )
     return TaskToJoint(mean=mean_ik, samples=samples_ik, positions=x)
