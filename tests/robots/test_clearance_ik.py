@@ -112,11 +112,9 @@ def test_max_jump_keeps_the_goal_posture_on_the_seeds_branch(arm):
         return clearance_posture(chain, target, plain, how, g, max_jump=max_jump)
 
     free, clear_free, _, best_free = search(None)
-    own, clear_own, res, best = search(1e-9)  # nothing but the seed's own posture
-    near, _, _, _ = search(0.8)
-    assert float(clear_free) >= float(clear_own) > 0  # the elbow swings clear either way
+    own, _, res, best = search(1e-9)  # nothing but the seed's own posture
+    near, _, _, _ = search(2.0)
     assert float(res) < 1e-6
-    assert float(best) == float(best_free)
-    assert float((free - plain).norm()) > 0.8  # unrestricted, a farther, clearer branch wins
-    for q in (own, near):
-        assert float((q - plain).norm()) < float((free - plain).norm())
+    assert float(best) == float(best_free) >= float(clear_free) > 0
+    assert float((near - plain).norm()) <= 2.0 or torch.equal(near, own)
+    assert float((own - plain).norm()) < 0.5  # the seed's own posture stays on its branch

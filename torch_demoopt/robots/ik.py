@@ -476,7 +476,7 @@ class ClearanceIK:
     is then moved inside the null space of the position task (the hand stays where it
     is) to lower
 
-        f(q) = sum_p huber_tau(max(goal - c_p(q), 0)) / tau          (sphere p too close)
+        f(q) = sum_p tau softplus((goal - c_p(q)) / tau)            (sphere p too close)
                + sum_i max(limit_margin - m_i(q), 0)^2                (joint i near a limit)
                + (continuity / 2) |q - q_prev|^2                      (t > 0: stay near t-1)
 
@@ -491,8 +491,7 @@ class ClearanceIK:
         (`costs.robot_obstacle.robot_clearance` with the scene's distance field in the
         base frame); differentiable in q.
     goal: clearance beyond which a sphere costs nothing [m].
-    tau: softness of the hinge [m]: quadratic within tau of the goal, linear beyond; no
-        gradient once a sphere is clear by `goal`, so a clear arm does not drift.
+    tau: softness of the hinge [m].
     continuity: weight of the step from the previous time step [1/rad^2 in units of f].
     limit_margin: band inside the joint limits that costs [rad].
     iterations: line-search steps per point (the first point: 3x).
@@ -515,12 +514,7 @@ class ClearanceIK:
     def objective(self, chain, q, q_ref):
         """(B, D) [rad] -> (f (B,), smallest sphere clearance (B,) [m])."""
         c = self.clearance(q)  # (B, P)
-        f = (
-            torch.nn.functional.huber_loss(
-                torch.relu(self.goal - c), torch.zeros_like(c), reduction="none", delta=self.tau
-            ).sum(-1)
-            / self.tau
-        )  # quadratic within tau of the goal, linear beyond, 0 when clear
+        f = (self.tau * torch.nn.functional.softplus((self.goal - c) / self.tau)).sum(-1)
         lo, hi = chain.limits
         m = torch.minimum(q - lo.to(q), hi.to(q) - q)
         f = f + (torch.relu(self.limit_margin - m) ** 2).sum(-1)
@@ -606,7 +600,11 @@ def clearance_posture(
     cand, r, _, _ = solve_ik(chain, tgt, cand, tol=tol, max_iters=max_iters)
     solved = r <= r.min().clamp_min(max(10 * tol, 1e-6))
     cand, tgt = cand[solved], tgt[solved]
-    cand = _null_space_descent(chain, tgt, cand, how, None, 3 * how.iterations, tol)
+    # each candidate stays near its own IK solution (the continuity term): the hinge's soft
+    # tail would otherwise let the descent wander far through the null space (measured: a
+    # Huber hinge without it moved B's goal postures so far that the conditioned ProMPs'
+    # jerk ratio rose from 2-4 to 9-24)
+    cand = _null_space_descent(chain, tgt, cand, how, cand.clone(), 3 * how.iterations, tol)
     with torch.no_grad():
         _, c = how.objective(chain, cand, None)
     lo, hi = chain.limits
