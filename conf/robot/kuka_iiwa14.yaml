@@ -43,7 +43,7 @@ ik_samples: 100
 # penalty 100 per step and std beyond 3 std (Mahalanobis) of the demos' positions at the
 # grasp (step 0) and the drop (step -1). Without it the arm got around the obstacles of B
 # and D by moving the flange 0.15 / 0.34 m off the demos' end, and (with plain IK) started
-# 0.15-0.21 m from the grasp. The start term needs clearance_ik: with plain IK the demos'
+# 0.15-0.19 m from the grasp. The start term needs clearance_ik: with plain IK the demos'
 # grasp posture collides in B and D and the hinge collapsed the start variance.
 goal_weight: 100.0
 goal_threshold: 3.0

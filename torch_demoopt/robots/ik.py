@@ -22,6 +22,12 @@ solved as one batch, one time step after the other: t = 0 from the nominal confi
 joint trajectories continuous and on one IK branch. A trajectory whose sweep gets stuck
 (a joint run into its limit) is re-solved as a whole from random starts; see `IKResult`.
 
+Whole-arm-aware IK (`ClearanceIK`, `clearance_posture`; issue 15): position-only IK leaves a
+redundant arm's null space free, and plain DLS fills it with the smallest change from q0,
+which in clutter can put the forearm into an obstacle far from the hand. With a
+`ClearanceIK`, every solved point is moved inside that null space towards a sphere
+clearance goal, and the first point's posture is searched from many starts in one batch.
+
 `Planar2Link`: the closed form `Planar2Link.ik` for the arm's elbow choice, targets outside
 the reachable annulus projected onto it (the residual then reports the distance), and q1
 unwrapped along time (adding 2 pi where that stays within the limits) for continuity.
@@ -490,7 +496,8 @@ class ClearanceIK:
     clearance: (B, D) joint angles [rad] -> (B, P) clearance of every sphere [m]
         (`costs.robot_obstacle.robot_clearance` with the scene's distance field in the
         base frame); differentiable in q.
-    goal: clearance beyond which a sphere costs nothing [m].
+    goal: clearance the hinge aims for [m] (beyond it the softplus keeps only a weak pull,
+        which the continuity term outweighs).
     tau: softness of the hinge [m].
     continuity: weight of the step from the previous time step [1/rad^2 in units of f].
     limit_margin: band inside the joint limits that costs [rad].
