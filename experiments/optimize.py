@@ -420,9 +420,11 @@ def joint_promp_stage(conf, jt, result, metrics: dict, tb, device):
             log.warning(
                 "%s is out of reach: no arm posture within robot.max_ik_residual of it keeps "
                 "every sphere clear of the obstacles (best clearance %.3f m); its conditioned "
-                "ProMP is kept but collides (metrics.json conditioned.%s.reachable = false).",
+                "ProMP is kept, whole-arm collision-free %s (metrics.json "
+                "conditioned.%s.reachable = false).",
                 key,
                 m["best_clearance"],
+                m["collision_free_rate"],
                 key,
             )
     metrics["conditioned"] = cond

@@ -195,6 +195,35 @@ def test_kuka_joint_space_metrics_and_conditioning(kuka_run):
     assert box["ee_start_error"] < 0.01  # [m]: the start is held at the grasp
 
 
+def test_a_box_out_of_reach_is_said_and_marked(tmp_path):
+    """Issue 15, part 3: C's obstacle blocks every arm posture that reaches box 5 (the
+    clearance search's best is about -1.3 cm); the run still finishes, metrics.json marks the
+    box and the CLI says so in one line."""
+    run_dir = tmp_path / "run"
+    args = [
+        "task=pick_place",
+        "scene=pick_place_c",  # the full-resolution grid: the margin is about a centimetre
+        "robot=kuka_iiwa14",
+        "space=joint",
+        "optimizer.iterations=2",
+        "optimizer.samples=40",
+        "promp.samples=50",
+        "robot.refine_iterations=1",
+        "promp.condition_on=[3,5]",
+        "logger.progress=false",
+        "logger.figures=false",
+        "logger.tensorboard=false",
+        f"hydra.run.dir={run_dir}",
+    ]
+    proc = run_cli(args, tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    cond = read_metrics(run_dir)["conditioned"]
+    assert cond["box_5"]["reachable"] is False and cond["box_5"]["best_clearance"] < 0
+    assert cond["box_3"]["reachable"] is True and cond["box_3"]["best_clearance"] > 0
+    said = [line for line in (proc.stdout + proc.stderr).splitlines() if "out of reach" in line]
+    assert len(said) == 1 and "box_5" in said[0] and "reachable = false" in said[0]
+
+
 def test_kuka_joint_trajectories_reach_the_demos_by_pytorch_kinematics(kuka_run):
     raw = torch.load(kuka_run / "result.pt", weights_only=True)
     robot = raw["extra"]["robot"]
