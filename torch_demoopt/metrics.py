@@ -708,10 +708,13 @@ def joint_conditioned_metrics(
             "best_clearance": None if reach is None else reach["best_clearance"],
             "goal_ik_error": None if reach is None else reach["goal_ik_error"],
         }
-    keys = [k for k in JOINT_CONDITIONED_KEYS if k != "reachable"]
-    res = _finite_section(out, keys, warns)
+    # every entry a finite float or None, except the bool `reachable`
+    res = _finite_section(out, [k for k in JOINT_CONDITIONED_KEYS if k != "reachable"], warns)
     res["reachable"] = None if reach is None else bool(reach["reachable"])
-    return {k: res[k] for k in (*JOINT_CONDITIONED_KEYS, *res.keys() - set(JOINT_CONDITIONED_KEYS))}
+    ordered = {k: res[k] for k in JOINT_CONDITIONED_KEYS}
+    if warns:
+        ordered["warnings"] = warns
+    return ordered
 
 
 def task_ik_metrics(

@@ -86,12 +86,11 @@ from torch import Tensor
 
 from torch_demoopt.config.schema import RobotConfig
 from torch_demoopt.costs.obstacle import _check_number
-from torch_demoopt.costs.robot_obstacle import EndEffectorGoalReward, robot_clearance
+from torch_demoopt.costs.robot_obstacle import EndEffectorGoalReward
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.robots import (
     IIWA14_SPHERES,
     IIWA14_URDF,
-    ClearanceIK,
     KinematicChain,
     Planar2Link,
     RobotSpheres,
@@ -869,17 +868,15 @@ def map_task_result(cfg, setup: RobotSetup, final, sdf, generator: torch.Generat
         (`tasks.joint_space.TaskToJoint`, `metrics.task_ik_metrics` dict).
     """
     from torch_demoopt.metrics import task_ik_metrics
-    from torch_demoopt.tasks.joint_space import task_result_to_joint
+    from torch_demoopt.tasks.joint_space import task_result_to_joint, whole_arm_clearance_ik
 
     cfg = _as_config(cfg)
     n = cfg.robot.ik_samples
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise UserInputError(f"robot.ik_samples={n!r} must be an integer >= 1.")
-    how = None
-    goal = _clearance_goal(cfg.robot.clearance_ik)
-    if goal is not None and isinstance(setup.robot, KinematicChain):
-        sdf_base = setup.base.sdf_in_base(sdf)
-        how = ClearanceIK(lambda q: robot_clearance(q, setup.spheres, sdf_base), goal=goal)
+    how = whole_arm_clearance_ik(
+        setup.spheres, setup.base.sdf_in_base(sdf), _clearance_goal(cfg.robot.clearance_ik)
+    )
     mapped = task_result_to_joint(
         setup.robot,
         final,

@@ -56,6 +56,7 @@ __all__ = [
     "TaskToJoint",
     "build_joint_space_problem",
     "task_result_to_joint",
+    "whole_arm_clearance_ik",
 ]
 
 SDF = Callable[[Tensor], Tensor]
@@ -361,9 +362,7 @@ def build_joint_space_problem(
     if orientation is not None:
         orientation = frame.rotation_to_base(torch.as_tensor(orientation).to(demos_task))
     sdf_base = frame.sdf_in_base(_lookup_grid(sdf))
-    how = None
-    if clearance_goal is not None and isinstance(robot, KinematicChain):
-        how = ClearanceIK(lambda q: robot_clearance(q, spheres, sdf_base), goal=clearance_goal)
+    how = whole_arm_clearance_ik(spheres, sdf_base, clearance_goal)
     ik = ik_trajectories(
         robot,
         frame.to_base(demos_task),
@@ -436,6 +435,22 @@ def build_joint_space_problem(
         sdf=sdf,
         clearance_ik=how,
     )
+
+
+def whole_arm_clearance_ik(
+    spheres: RobotSpheres, sdf_base: SDF, goal: float | None
+) -> ClearanceIK | None:
+    """The whole-arm-aware IK (`robots.ik.ClearanceIK`) of a chain's spheres in a scene.
+
+    Args:
+        spheres: the arm's collision spheres.
+        sdf_base: signed distance of the obstacles [m] in the robot's base frame.
+        goal: sphere clearance to aim for [m]; None gives None (plain IK), as does a robot
+            that is not a `KinematicChain` (the planar arm has no null space).
+    """
+    if goal is None or not isinstance(spheres.robot, KinematicChain):
+        return None
+    return ClearanceIK(lambda q: robot_clearance(q, spheres, sdf_base), goal=goal)
 
 
 def _lookup_grid(sdf: SDF) -> SDF:
