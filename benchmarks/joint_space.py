@@ -110,7 +110,7 @@ def _run_joint(overrides: list[str]) -> dict:
 def _run_task_ik(overrides: list[str]) -> dict:
     conf = compose(overrides)
     task = TASKS[conf.task.name](conf)
-    setup = build_robot(conf, task.demos.D)
+    setup = build_robot(conf, task.demos.D, problem=task)
     result = optimize(
         task.demo_dist,
         task.reward_fn,

@@ -131,7 +131,15 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     if conf.robot.name != "none":
         from torch_demoopt.tasks.joint import build_robot
 
-        setup = build_robot(conf, problem.demos.D)
+        setup = build_robot(conf, problem.demos.D, problem=problem)
+        if setup.elbow_costs is not None:
+            log.info(
+                "planar arm: elbow %s, by whole-arm clearance (the demos' obstacle cost on "
+                "each branch: up %.3g, down %.3g)",
+                setup.robot.elbow,
+                setup.elbow_costs["up"],
+                setup.elbow_costs["down"],
+            )
     if conf.space == "joint":
         return run_joint(conf, problem, setup, run_dir, config_dict)
     if getattr(problem, "goals", None) is not None and conf.promp.enabled:

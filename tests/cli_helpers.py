@@ -1,4 +1,5 @@
-"""Running experiments/optimize.py in a subprocess, shared by the CLI tests."""
+"""Running experiments/optimize.py in a subprocess, and composing its config in process,
+shared by the CLI tests."""
 
 import os
 import subprocess
@@ -45,3 +46,16 @@ TINY_PICK = [
     "scene.grid_resolution=32",
     "logger.progress=false",
 ]
+
+
+def compose(overrides):
+    """The entry point's config (conf/config.yaml + `overrides`) as a `Config` object."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from torch_demoopt.config import register_configs
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        return OmegaConf.to_object(hydra_compose("config", overrides=overrides))

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from cli_helpers import run_cli
+from cli_helpers import compose, run_cli
 from omegaconf import OmegaConf
 
 from torch_demoopt.metrics import (
@@ -318,19 +318,6 @@ def test_bad_robot_input_fails_clearly(tmp_path, overrides, expect):
 
 
 # ------------------------------------------------------------------ in process
-CONF_DIR = str(SCRIPT.parents[1] / "conf")
-
-
-def compose(overrides):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-    from omegaconf import OmegaConf
-
-    from torch_demoopt.config import register_configs
-
-    register_configs()
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        return OmegaConf.to_object(hydra_compose("config", overrides=overrides))
 
 
 def test_robot_switches_are_checked():

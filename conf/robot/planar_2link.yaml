@@ -12,18 +12,15 @@ defaults:
 name: planar_2link
 l1: 100.0              # [mm]
 l2: 100.0              # [mm]
-# IK branch: up (q2 <= 0) | down (q2 >= 0). The seed does not say which branch its arm
-# used. With the standard base (lower right of the letters) "down" puts the elbow to the
-# right, so link 2 reaches across the letter from the right and lies over an obstacle
-# inside a letter for many steps: on JShape at 25% of the demo points (steps 13-38) the
-# IK'd arm collides, against 12.5% (steps 9-18) with "up", and the joint-space run could
-# not get the links off the obstacle (whole-arm collision-free 0.02). Measured on the 10
-# standard letter scenes (benchmarks/joint_space.py, global consensus, seed 0), whole-arm
-# collision-free >= 0.99: down 6/10 (JShape 0.020), up 8/10 (JShape 1.000), measured
-# before the global consensus got its one-step margin (docs/design-notes.md, "The planar
-# letter arm in joint space"); with it, up reaches 10/10 at seed 0
-# (benchmarks/joint_space.md).
-elbow: up
+# IK branch: auto | up (q2 <= 0) | down (q2 >= 0). The seed does not say which branch its
+# arm used. Which branch keeps link 2 off an obstacle depends on the letter and where the
+# obstacle sits: with the standard base (lower right of the letters) "up" lets link 2 lie
+# over the obstacle of GShape and Sshape for many steps (whole-arm collision-free 0.92 and
+# 0.81, KL 2200-3400, the letter bent out of shape), "down" that of JShape and Snake.
+# auto takes, for all demos and steps alike, the branch whose IK'd demos the whole-arm
+# reward penalises less (tasks/joint_space.py `whole_arm_elbow`; docs/design-notes.md,
+# "The planar letter arm in joint space"); the log says which and why.
+elbow: auto
 base: null             # null: [70, -85] [mm]; or [x, y] [mm]
 base_rpy: null         # null: [1.5708] (+90 deg); or [yaw] [rad]
 q0: null

@@ -175,7 +175,8 @@ class RobotConfig:
     q0: nominal configuration [rad], the IK start of every demonstration's first point;
         null: the middle of the joint limits.
     l1, l2: link lengths of planar_2link [world units].
-    elbow: planar_2link's IK branch, "up" (q2 <= 0) or "down" (q2 >= 0).
+    elbow: planar_2link's IK branch, "up" (q2 <= 0), "down" (q2 >= 0) or "auto" (the one
+        the demos' whole-arm obstacle cost prefers, `tasks.joint_space.whole_arm_elbow`).
     normalization: per-joint normalisation of the joint-space optimisation (seed 3.3.2):
         "demos", "limits" or "none" (tasks/joint_space.py).
     limit_margin: band inside the joint limits penalised by the joint-limit reward [rad];
@@ -220,7 +221,7 @@ class RobotConfig:
     q0: Optional[list[float]] = None  # noqa: UP045
     l1: float = 1.0
     l2: float = 1.0
-    elbow: str = "up"
+    elbow: str = "auto"
     normalization: str = "demos"
     limit_margin: Optional[float] = 0.05  # noqa: UP045
     limit_weight: float = 100.0

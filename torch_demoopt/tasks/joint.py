@@ -28,9 +28,9 @@ null); the seed does not say where its robots stood:
   from the arm; of the placements tried on heee (8 directions around the letter x 2
   distances x 2 elbows) this one loses the least of the letter to that shadow
   (benchmarks/joint_space.md). The IK branch is conf/robot/planar_2link.yaml's
-  ``elbow: up`` (elbow to the left of the letters): with ``down`` link 2 reaches across
-  the letter from the right and lies over an obstacle inside it twice as often (JShape:
-  25 % of the demo points against 12.5 %).
+  ``elbow: auto``: the branch whose IK'd demos the whole-arm reward penalises less
+  (`tasks.joint_space.whole_arm_elbow`), since which one keeps link 2 off an obstacle
+  depends on the letter (JShape: up; GShape, Sshape: down).
 - pick_place (3-D arm, m): the iiwa's own config sets (0, -0.2, 0.3) m (the reasons are
   in conf/robot/kuka_iiwa14.yaml and "Goals in joint space" below); the task's standard
   placement, used for a user's URDF, is (0, -0.3, 0.12) m, turned +90 deg about z, i.e. on the
@@ -97,7 +97,11 @@ from torch_demoopt.robots import (
     fit_spheres,
 )
 from torch_demoopt.robots.frames import BaseFrame, end_effector_positions
-from torch_demoopt.tasks.joint_space import JointSpaceProblem, build_joint_space_problem
+from torch_demoopt.tasks.joint_space import (
+    JointSpaceProblem,
+    build_joint_space_problem,
+    whole_arm_elbow,
+)
 from torch_demoopt.tasks.letter import _as_config, resolve_device, resolve_dtype
 
 __all__ = [
@@ -135,6 +139,9 @@ class RobotSetup:
     base: pose of the base in the world frame.
     q0: (D,) IK start [rad], or None (the robot's default).
     dim: 2 (planar) or 3.
+    elbow_costs: planar arm with ``robot.elbow: auto``: the whole-arm cost of the demos
+        on each branch, {"up": c, "down": c} (`tasks.joint_space.whole_arm_elbow`), the
+        chosen one in ``robot.elbow``; else None.
     """
 
     name: str
@@ -143,6 +150,7 @@ class RobotSetup:
     base: BaseFrame
     q0: Tensor | None
     dim: int
+    elbow_costs: dict | None = None
 
     @property
     def joint_names(self) -> list[str]:
@@ -257,7 +265,7 @@ def arm_safety_radius(cfg) -> float:
     return float(value)
 
 
-def build_robot(cfg, dim: int, task: str | None = None) -> RobotSetup:
+def build_robot(cfg, dim: int, task: str | None = None, problem=None) -> RobotSetup:
     """The robot, its spheres, base pose and IK start from ``robot.*``.
 
     Args:
@@ -265,6 +273,9 @@ def build_robot(cfg, dim: int, task: str | None = None) -> RobotSetup:
             dtype, device.
         dim: the task's dimension (2 or 3); the robot must match it.
         task: task name for the default base placement; default ``cfg.task.name``.
+        problem: the task problem (its demos and ``sdf``); the planar arm's
+            ``robot.elbow: auto`` chooses the branch by them (`whole_arm_elbow`); without
+            one, auto is "up".
 
     Raises:
         UserInputError: robot.name none, a robot that does not fit the task's dimension, a
@@ -275,6 +286,7 @@ def build_robot(cfg, dim: int, task: str | None = None) -> RobotSetup:
     task = cfg.task.name if task is None else task
     dtype, device = resolve_dtype(cfg.dtype), resolve_device(cfg.device)
     name = rc.name
+    elbow_costs = None
     if name == "none":
         raise UserInputError("robot=none: no robot to build; choose robot=<name>.")
     if name == "planar_2link":
@@ -283,11 +295,25 @@ def build_robot(cfg, dim: int, task: str | None = None) -> RobotSetup:
                 f"robot=planar_2link moves in a plane, but task={task} has {dim}-D positions; "
                 "use robot=kuka_iiwa14 or robot=urdf for 3-D tasks."
             )
-        robot = Planar2Link(rc.l1, rc.l2, elbow=rc.elbow)
+        if rc.elbow not in ("auto", "up", "down"):
+            raise UserInputError(
+                f"robot.elbow={rc.elbow!r} is not a branch of the planar arm; choose auto "
+                "(by whole-arm clearance of the demos), up (q2 <= 0) or down (q2 >= 0)."
+            )
+        robot = Planar2Link(rc.l1, rc.l2, elbow="up" if rc.elbow == "auto" else rc.elbow)
         if rc.spheres:
             spheres = RobotSpheres(robot, Path(rc.spheres).expanduser())
         else:
             spheres = RobotSpheres(robot, fit_spheres(robot, rc.sphere_radius, rc.sphere_spacing))
+        if rc.elbow == "auto" and problem is not None:
+            frame = base_pose(rc, task, dim, dtype, device)
+            choice, elbow_costs = whole_arm_elbow(
+                spheres,
+                frame.to_base(problem.demos.positions.to(dtype=dtype, device=device)),
+                frame.sdf_in_base(problem.sdf),
+                arm_safety_radius(cfg),
+            )
+            robot.elbow = choice
     elif name in ("kuka_iiwa14", "urdf"):
         if dim != 3:
             raise UserInputError(
@@ -331,7 +357,15 @@ def build_robot(cfg, dim: int, task: str | None = None) -> RobotSetup:
             )
         q0 = torch.tensor(values, dtype=dtype, device=device)
     base = base_pose(rc, task, dim, dtype, device)
-    return RobotSetup(name=name, robot=robot, spheres=spheres, base=base, q0=q0, dim=dim)
+    return RobotSetup(
+        name=name,
+        robot=robot,
+        spheres=spheres,
+        base=base,
+        q0=q0,
+        dim=dim,
+        elbow_costs=elbow_costs,
+    )
 
 
 @dataclass(eq=False)
@@ -409,7 +443,7 @@ def build_joint_task(cfg, task_problem, setup: RobotSetup | None = None) -> Join
     rc = cfg.robot
     demos = task_problem.demos.positions
     if setup is None:
-        setup = build_robot(cfg, demos.shape[-1])
+        setup = build_robot(cfg, demos.shape[-1], problem=task_problem)
     g = torch.Generator(device=demos.device).manual_seed(cfg.seed)
     if not (math.isfinite(rc.max_ik_residual) and rc.max_ik_residual > 0):
         raise UserInputError(

@@ -57,6 +57,7 @@ __all__ = [
     "build_joint_space_problem",
     "task_result_to_joint",
     "whole_arm_clearance_ik",
+    "whole_arm_elbow",
 ]
 
 SDF = Callable[[Tensor], Tensor]
@@ -451,6 +452,40 @@ def whole_arm_clearance_ik(
     if goal is None or not isinstance(spheres.robot, KinematicChain):
         return None
     return ClearanceIK(lambda q: robot_clearance(q, spheres, sdf_base), goal=goal)
+
+
+def whole_arm_elbow(
+    spheres: RobotSpheres,
+    demos_base: Tensor,
+    sdf_base: SDF,
+    safety_radius: float,
+) -> tuple[str, dict[str, float]]:
+    """The planar arm's IK branch chosen by whole-arm clearance (``robot.elbow: auto``).
+
+    The planar arm has no null space: its only freedom is the branch, one for every demo
+    and every step (so d stays smooth and correlated). Of "up" and "down", this is the
+    one whose IK'd demo points the whole-arm reward penalises less: the eq. 3.2 cost
+    sum_p max(eps - clearance_p, 0) over the spheres, averaged over the K T demo points
+    (the cost the optimisation starts from); "up" on a tie (no obstacle near either).
+
+    Args:
+        spheres: the planar arm's collision spheres (`spheres.robot`; neither they nor the
+            forward kinematics depend on the branch).
+        demos_base: (K, T, 2) demo points in the base frame [world units].
+        sdf_base: signed distance of the obstacles in the base frame.
+        safety_radius: eps [world units].
+
+    Returns:
+        ("up" | "down", {branch: cost}).
+    """
+    costs = {}
+    arm = spheres.robot
+    for elbow in ("up", "down"):
+        q = ik_trajectories(arm, demos_base, elbow=elbow).q
+        clearance = robot_clearance(q, spheres, sdf_base)  # (K, T, P)
+        costs[elbow] = float((safety_radius - clearance).clamp_min(0.0).sum(-1).mean())
+    choice = "down" if costs["down"] < costs["up"] else "up"
+    return choice, costs
 
 
 def _lookup_grid(sdf: SDF) -> SDF:
