@@ -97,6 +97,7 @@ def _run_joint(overrides: list[str]) -> dict:
     out = {
         "overrides": overrides,
         "spheres": len(prob.spheres),
+        "elbow": getattr(jt.setup.robot, "elbow", None),  # the planar arm's IK branch
         "ik_seconds": ik_seconds,
         "demos_collision_free_rate": before["collision_free_rate"],
         **{k: m[k] for k in m if k != "warnings"},
@@ -223,6 +224,9 @@ def planar_seeds_main() -> None:
         "ee_collision_free_rate",
         "joint_limit_rate",
         "kl_to_demos",
+        "jerk_ratio",
+        "ee_jerk_ratio",
+        "elbow",
         "status",
         "iterations",
         "optimize_seconds",
@@ -271,6 +275,11 @@ def planar_seeds_main() -> None:
         sep,
         "| shapes (of 10) | " + " | ".join(str(c) for c in counts) + " |",
         "",
+        "IK branch of each shape (`robot.elbow: auto`, by the whole-arm cost of the IK'd demos;"
+        " the same at every seed): "
+        + ", ".join(f"{shape} {rs[0]['elbow']}" for shape, rs in runs.items())
+        + ".",
+        "",
         *[
             line
             for title, key, fmt in (
@@ -278,6 +287,8 @@ def planar_seeds_main() -> None:
                 ("End-effector collision-free rate", "ee_collision_free_rate", "{:.3f}"),
                 ("Joint-limit rate", "joint_limit_rate", "{:.3f}"),
                 ("KL to demos [nats]", "kl_to_demos", "{:.0f}"),
+                ("Joint jerk ratio", "jerk_ratio", "{:.2f}"),
+                ("End-effector jerk ratio", "ee_jerk_ratio", "{:.2f}"),
             )
             for line in (
                 f"## {title}",
@@ -419,7 +430,7 @@ def main() -> None:
         "",
         f"KUKA base (conf/robot/kuka_iiwa14.yaml): ({px}, {py}, {pz}) m, yaw {yaw:.4f} rad: in"
         f" front of the table on a {pz} m pedestal, facing the boxes. Planar arm (100 + 100 mm"
-        " links, elbow up) base: "
+        " links, IK branch by whole-arm clearance, `robot.elbow: auto`) base: "
         f"({lx}, {ly}) mm, yaw {lyaw:.4f} rad.",
         "",
         "## KUKA iiwa 14, pick-and-place, joint space (all 20 spheres)",
@@ -509,11 +520,13 @@ def main() -> None:
         "links), end-effector collision-free rate, KL to the demos, joint jerk ratio, the "
         "optimisation's seconds.",
         "",
-        "| shape | whole-arm c.-f. | EE c.-f. | KL | joint jerk ratio | optimise [s] |",
-        "|---|---|---|---|---|---|",
+        "| shape | elbow | whole-arm c.-f. | EE c.-f. | KL | joint jerk ratio | EE jerk ratio |"
+        " optimise [s] |",
+        "|---|---|---|---|---|---|---|---|",
         *[
-            f"| {shape} | {_f(r['collision_free_rate'])} | {_f(r['ee_collision_free_rate'])} | "
-            f"{_f(r['kl_to_demos'], '{:.0f}')} | {_f(r['jerk_ratio'], '{:.2f}')} | "
+            f"| {shape} | {r['elbow']} | {_f(r['collision_free_rate'])} | "
+            f"{_f(r['ee_collision_free_rate'])} | {_f(r['kl_to_demos'], '{:.0f}')} | "
+            f"{_f(r['jerk_ratio'], '{:.2f}')} | {_f(r['ee_jerk_ratio'], '{:.2f}')} | "
             f"{r['optimize_seconds']:.1f} |"
             for shape, r in letters_joint.items()
         ],
