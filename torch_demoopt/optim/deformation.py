@@ -86,8 +86,10 @@ __all__ = ["SmoothDeformation", "optimize_deformation"]
 # (docs/design-notes.md, "Deformation family"), 10 at a quarter of the time
 _LBFGS_ITERATIONS = 10
 # converged when a block of `patience` iterations adds less than this fraction of the
-# objective gained since d (the KUKA's goal term otherwise inches on for 100 iterations)
-_PROGRESS = 0.01
+# objective gained since d (the KUKA's goal term otherwise inches on for 100 iterations);
+# 1 % stopped runs on multi-modal demos while a tail of 5 % still left the obstacle
+# (docs/design-notes.md, "Fewer, better-spent reward evaluations")
+_PROGRESS = 0.002
 _ETA_MIN = 1e-3  # below this (relative to B, floor 1e-3) eta is taken as 0
 
 
