@@ -69,10 +69,19 @@ joint-space optimisation keeps the hand on its goals):
   demos' grasp posture comes from a clearance search over many starts and every demo
   posture is moved in the arm's null space away from the obstacles. In the ProMP stage
   each goal posture is searched the same way (`robots.ik.clearance_posture`, from the
-  optimised mean's last posture); the ProMP is conditioned on it in joint space
-  (``GOAL_POSTURE_STD``) before the end-effector conditioning, then on the grasp at phase
-  0 (`held_start`), and the refinement holds both ends. The search says whether any
-  posture reaching the goal keeps the arm clear (``conditioned.box_k.reachable``).
+  optimised mean's last posture). The search says whether any posture reaching the goal
+  keeps the arm clear (``conditioned.box_k.reachable``).
+- **A goal at the end: the demos given the goal, bent by the optimisation**
+  (`transfer_deformation`, session 9). The demos' ProMP is conditioned on the clear goal
+  posture in joint space (``GOAL_POSTURE_STD``), then on the end effector at the goal; the
+  optimised change of the demos (mean shift and per-joint scales) is applied to it, its
+  shift faded out over the second half so that the end stays the goal's; then the grasp
+  at phase 0 (`held_start`), and the refinement holds both ends. Conditioning the
+  optimised ProMP itself on a box several of its (pinched) end standard deviations away
+  put the whole change into a few steps (setting B, boxes 1 and 5: joint jerk ratio 8.1
+  and 11.0, box 1 colliding; with the transfer 1.33 and 1.08, both clear:
+  docs/design-notes.md). A goal observed mid-motion (``promp.phase`` < 1) conditions the
+  optimised ProMP directly.
 """
 
 from __future__ import annotations
@@ -87,6 +96,7 @@ from torch import Tensor
 from torch_demoopt.config.schema import RobotConfig
 from torch_demoopt.costs.obstacle import _check_number
 from torch_demoopt.costs.robot_obstacle import EndEffectorGoalReward
+from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.robots import (
     IIWA14_SPHERES,
@@ -119,6 +129,7 @@ __all__ = [
     "link_points",
     "map_task_result",
     "refine_conditioned",
+    "transfer_deformation",
     "world_jacobian",
 ]
 
@@ -754,6 +765,9 @@ GOAL_POSTURE_STD = 0.01
 #: posture on a far branch made the conditioned ProMP swing the hand a metre up and back
 #: (box 5 of setting D, jerk ratio 54; within 1 rad: 4.6)
 GOAL_MAX_JUMP = 1.0
+#: phase from which the optimised mean shift is faded out towards the end when it is
+#: carried over to a new goal (`transfer_deformation`): the end belongs to the goal
+GOAL_SHIFT_FADE = 0.5
 
 
 def held_start(cfg, jt: JointTask) -> Tensor | None:
@@ -768,10 +782,10 @@ def held_start(cfg, jt: JointTask) -> Tensor | None:
     return jt.task.demos.positions[:, 0].mean(0)
 
 
-def _toward_clear_goal(cfg, jt: JointTask, optimised, final_q, goal: Tensor):
-    """The optimised ProMP conditioned (in joint space, std ``GOAL_POSTURE_STD``) on the
-    clearest posture that reaches `goal` within ``GOAL_MAX_JUMP`` of the optimised mean's
-    last posture (`robots.ik.clearance_posture`), and what the search found.
+def _toward_clear_goal(cfg, jt: JointTask, promp, final_q, goal: Tensor):
+    """`promp` conditioned (in joint space, std ``GOAL_POSTURE_STD``) on the clearest
+    posture that reaches `goal` within ``GOAL_MAX_JUMP`` of the optimised mean's last
+    posture (`robots.ik.clearance_posture`), and what the search found.
 
     Returns:
         (the ProMP, {"reachable": bool, "best_clearance": [world units], "goal_ik_error":
@@ -791,8 +805,43 @@ def _toward_clear_goal(cfg, jt: JointTask, optimised, final_q, goal: Tensor):
         "best_clearance": float(best),
         "goal_ik_error": float(res),
     }
-    moved = optimised.condition(1.0, q_goal, sigma_obs=GOAL_POSTURE_STD**2)
+    moved = promp.condition(1.0, q_goal, sigma_obs=GOAL_POSTURE_STD**2)
     return moved, found
+
+
+def transfer_deformation(goal_demos, demos, optimised, fade: float = GOAL_SHIFT_FADE):
+    """The optimisation's change of the demos carried over to the demos given a new goal.
+
+    The optimised distribution is (exactly, for the deformation policy) the push-forward of
+    d by x -> mu_d + delta + a (x - mu_d) with a mean shift delta(t) and per-joint scales
+    a(t) = sqrt(var_q / var_d). The same map is applied to d_g, the demos' distribution
+    conditioned on the goal: N(mu_dg + delta_g, A Sigma_dg A), with the shift at the end
+    faded out from phase `fade` on (a quintic smoothstep, so the motion stays three times
+    differentiable), delta_g(t) = delta(t) - w(t) delta(T - 1): the end is the goal's, the
+    detour around the obstacles is the optimisation's, the way to the goal the demos'.
+    Conditioning the optimised distribution itself on a goal several of its (pinched)
+    standard deviations away instead concentrates the change in a few steps (joint jerk
+    ratio 8-11 at boxes 1 and 5 of setting B: docs/design-notes.md).
+
+    Args:
+        goal_demos: d_g, `TrajectoryGaussian` (T, D).
+        demos: d, the same T and D.
+        optimised: q, the same T and D.
+        fade: phase in [0, 1) from which the end shift is faded out.
+
+    Returns:
+        `TrajectoryGaussian` (T, D).
+    """
+    T, D = demos.T, demos.D  # noqa: N806
+    delta = optimised.mean - demos.mean  # (T, D)
+    scale = (optimised.variance / demos.variance).sqrt().reshape(-1)  # (T*D,)
+    z = (
+        (torch.linspace(0.0, 1.0, T, dtype=delta.dtype, device=delta.device) - fade) / (1.0 - fade)
+    ).clamp(0.0, 1.0)
+    w = z**3 * (10.0 - 15.0 * z + 6.0 * z * z)  # (T,) 0 -> 1, flat at both ends
+    shift = delta - w[:, None] * delta[-1]
+    cov = scale[:, None] * goal_demos.covariance * scale[None, :]
+    return TrajectoryGaussian.from_flat(goal_demos.flat_mean + shift.reshape(-1), cov, D)
 
 
 def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | None = None):
@@ -800,9 +849,11 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
 
     ProMPs of the optimised and of the demos' joint-space distributions, each conditioned
     on its end effector reaching the goals ``promp.condition_on`` (`condition_on_end_effector`,
-    observation std ``promp.observation_std`` in world units, at ``promp.phase``). With
-    ``robot.refine_iterations`` > 0 (and the goal at the end point, ``promp.phase`` = 1)
-    each conditioned optimised ProMP is then re-optimised (`refine_conditioned`); its time
+    observation std ``promp.observation_std`` in world units, at ``promp.phase``). For a
+    goal at the end (``promp.phase`` = 1) the optimised one is the demos' ProMP given the
+    goal with the optimised change carried over (`transfer_deformation`, module
+    docstring). With ``robot.refine_iterations`` > 0 (and ``promp.phase`` = 1) each
+    conditioned optimised ProMP is then re-optimised (`refine_conditioned`); its time
     counts into ``condition_seconds``.
 
     Args:
@@ -822,6 +873,7 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
         check_goal_ids,
         goal_key,
         promp_from_distribution,
+        trajectory_gaussian,
     )
 
     cfg = _as_config(cfg)
@@ -830,7 +882,8 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     prob = jt.joint
     final_q = prob.joint_distribution(final)
     optimised = promp_from_distribution(final_q, pc)
-    demos = promp_from_distribution(prob.demo_dist_joint, pc)
+    demos_q = prob.demo_dist_joint
+    demos = promp_from_distribution(demos_q, pc)
     conditioned, demos_conditioned, chosen, cond = {}, {}, {}, {}
     elapsed = 0.0
     n_refine = cfg.robot.refine_iterations
@@ -846,9 +899,17 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     for i in check_goal_ids(pc.condition_on, jt.goals.shape[0]):
         key, goal = goal_key(i), jt.goals[i - 1]
         start = time.perf_counter()
-        prior = optimised
-        if prob.clearance_ik is not None and float(pc.phase) == 1.0:
-            prior, reach[key] = _toward_clear_goal(cfg, jt, optimised, final_q, goal)
+        if float(pc.phase) == 1.0:
+            # the demos given the goal (posture, then hand), with the optimised change
+            # carried over (`transfer_deformation`)
+            prior = demos
+            if prob.clearance_ik is not None:
+                prior, reach[key] = _toward_clear_goal(cfg, jt, demos, final_q, goal)
+            given = condition_on_end_effector(prior, jt.setup, goal, pc.observation_std, 1.0)
+            moved = transfer_deformation(trajectory_gaussian(given, final_q.T), demos_q, final_q)
+            prior = promp_from_distribution(moved, pc)
+        else:
+            prior = optimised
         conditioned[key] = condition_on_end_effector(
             prior, jt.setup, goal, pc.observation_std, pc.phase
         )
