@@ -1,6 +1,7 @@
 """`tasks.joint.transfer_deformation`: the optimised change of the demos carried over to the
 demos given a new goal, against closed forms."""
 
+import pytest
 import torch
 from torch.testing import assert_close
 
@@ -59,3 +60,48 @@ def test_the_fade_is_smooth():
     z = torch.linspace(0.0, 1.0, T, dtype=F64)
     assert_close(w, z**3 * (10 - 15 * z + 6 * z**2), rtol=0, atol=1e-12)
     assert bool((w.diff() >= 0).all()) and float(w[0]) == 0.0 and abs(float(w[-1]) - 1.0) < 1e-12
+
+
+@pytest.mark.slow
+def test_kuka_box_1_of_setting_b_is_reached_smoothly_and_clear():
+    """End to end (issue 15): setting B, seed 0, the ProMP conditioned on box 1. Conditioning
+    the optimised ProMP itself collided there (whole-arm collision-free 0.000) and swung
+    A1 by 1.5 rad in one step (joint jerk ratio 8.1 against the demos' ProMP given box 1);
+    with the transfer: 1.000 and 1.33."""
+    from cli_helpers import compose
+
+    from torch_demoopt.config.schema import check_choices
+    from torch_demoopt.optim.optimize import optimize
+    from torch_demoopt.promp.pipeline import trajectory_gaussian
+    from torch_demoopt.tasks import TASKS, build_joint_task
+    from torch_demoopt.tasks.joint import joint_promp_stage
+
+    conf = compose(
+        [
+            "task=pick_place",
+            "scene=pick_place_b",
+            "robot=kuka_iiwa14",
+            "space=joint",
+            "promp.condition_on=[1]",
+            "promp.samples=300",
+        ]
+    )
+    check_choices(conf)  # resolves window.consensus=auto, as the entry point does
+    jt = build_joint_task(conf, TASKS["pick_place"](conf))
+    result = optimize(
+        jt.demo_dist,
+        jt.reward_fn,
+        conf.optimizer,
+        conf.window,
+        conf.merge,
+        generator=torch.Generator().manual_seed(0),
+        project=jt.project,
+    )
+    stage, cond = joint_promp_stage(conf, jt, result.final, torch.Generator().manual_seed(3))
+    box = cond["box_1"]
+    assert box["collision_free_rate"] >= 0.95, box
+    assert box["ee_goal_error"] < 0.01 and box["ee_start_error"] < 0.01, box
+    assert box["jerk_ratio"] <= 2.0, box
+    # no lunge: the conditioned mean moves no joint by more than 0.5 rad in one step
+    mean = trajectory_gaussian(stage.conditioned["box_1"], jt.demo_dist.T).mean
+    assert float(mean.diff(dim=0).abs().max()) < 0.5
