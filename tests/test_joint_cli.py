@@ -193,6 +193,7 @@ def test_kuka_joint_space_metrics_and_conditioning(kuka_run):
     # the goal posture was searched by whole-arm clearance (robot.clearance_ik)
     assert box["reachable"] in (True, False) and box["best_clearance"] is not None
     assert box["ee_start_error"] < 0.01  # [m]: the start is held at the grasp
+    assert box["refined"] in (True, False)  # re-optimised only when its samples collide
 
 
 def test_a_box_out_of_reach_is_said_and_marked(tmp_path):

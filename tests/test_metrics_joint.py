@@ -165,3 +165,6 @@ def test_joint_conditioned_reports_what_the_goal_search_found(planar):
     assert m["reachable"] is False and m["best_clearance"] == -0.031
     assert m["goal_ik_error"] == 2e-9
     json.dumps(m, allow_nan=False)
+    # whether the ProMP was re-optimised: null unless the stage says
+    assert plain["refined"] is None
+    assert joint_conditioned_metrics(prob, cond, None, goal, T, gen, 50, refined=True)["refined"]

@@ -91,6 +91,9 @@ joints, as `joint_metrics`' ``jerk_ratio``), ``end_std`` [rad]. With whole-arm-a
 (`robots.ik.clearance_posture`): ``reachable`` (true when a posture within
 ``robot.max_ik_residual`` of g keeps every sphere clear of the obstacles), its
 ``best_clearance`` and ``goal_ik_error`` [world units]; all three null without the search.
+``refined``: whether p_g was re-optimised against the whole arm (it is when fewer than 0.99
+of 500 samples are collision-free or within the joint limits; null when
+``robot.refine_iterations`` = 0 or the goal is mid-motion).
 
 Task space with a robot (`task_ik_metrics`, keys `TASK_IK_KEYS`, added to the task-space
 keys): the optimised distribution's mean and ``robot.ik_samples`` samples mapped to joints
@@ -198,6 +201,7 @@ JOINT_CONDITIONED_KEYS = (
     "reachable",
     "best_clearance",
     "goal_ik_error",
+    "refined",
 )
 
 TASK_IK_KEYS = (
@@ -651,6 +655,7 @@ def joint_conditioned_metrics(
     n_samples: int = 1000,
     phase: float = 1.0,
     reach: dict | None = None,
+    refined: bool | None = None,
 ) -> dict:
     """Metrics of one joint-space ProMP conditioned on a goal configuration (module
     docstring, `JOINT_CONDITIONED_KEYS`).
@@ -667,6 +672,8 @@ def joint_conditioned_metrics(
         phase: phase at which the goal was observed.
         reach: what the clearance search of the goal posture found ({"reachable": bool,
             "best_clearance": m, "goal_ik_error": m}), or None (no search: null).
+        refined: whether p_g was re-optimised (`tasks.joint.refine_conditioned`), or None
+            (no refinement asked for).
     """
     from torch_demoopt.promp.pipeline import trajectory_gaussian
     from torch_demoopt.robots.frames import end_effector_positions
@@ -709,8 +716,10 @@ def joint_conditioned_metrics(
             "goal_ik_error": None if reach is None else reach["goal_ik_error"],
         }
     # every entry a finite float or None, except the bool `reachable`
-    res = _finite_section(out, [k for k in JOINT_CONDITIONED_KEYS if k != "reachable"], warns)
+    flags = ("reachable", "refined")
+    res = _finite_section(out, [k for k in JOINT_CONDITIONED_KEYS if k not in flags], warns)
     res["reachable"] = None if reach is None else bool(reach["reachable"])
+    res["refined"] = None if refined is None else bool(refined)
     ordered = {k: res[k] for k in JOINT_CONDITIONED_KEYS}
     if warns:
         ordered["warnings"] = warns

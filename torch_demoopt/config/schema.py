@@ -200,10 +200,12 @@ class RobotConfig:
         demos start (the grasp) and end (the drop).
     goal_min_std: std added to the demos' spread at the goal steps [world units].
     refine_iterations: space=joint, ProMP stage: iterations of a warm-started
-        re-optimisation of each conditioned ProMP against the whole-arm reward plus a goal
+        re-optimisation of a conditioned ProMP against the whole-arm reward plus a goal
         term at the conditioned goal (`goal_threshold` x ``promp.observation_std``), with
         the conditioned distribution itself as d and start (tasks/joint.py
-        `refine_conditioned`); 0 switches it off.
+        `refine_conditioned`), run for the ProMPs of which fewer than 0.99 of 500 samples
+        are whole-arm collision-free and within the limits (``conditioned.box_k.refined``);
+        0 switches it off.
     clearance_ik: URDF chains: whole-arm-aware IK of the demonstrations
         (`robots.ik.ClearanceIK`): the grasp posture found by a clearance search over many
         starts and every posture moved in the arm's null space for a sphere clearance of

@@ -768,6 +768,12 @@ GOAL_MAX_JUMP = 1.0
 #: phase from which the optimised mean shift is faded out towards the end when it is
 #: carried over to a new goal (`transfer_deformation`): the end belongs to the goal
 GOAL_SHIFT_FADE = 0.5
+#: a conditioned ProMP is re-optimised (`refine_conditioned`, about 15 s for the KUKA) only
+#: when fewer than this share of REFINE_CHECK_SAMPLES samples are whole-arm collision-free
+#: or within the joint limits: with the transfer, 18 of 20 boxes of settings A-D (seed 0)
+#: needed none
+REFINE_BELOW = 0.99
+REFINE_CHECK_SAMPLES = 500
 
 
 def held_start(cfg, jt: JointTask) -> Tensor | None:
@@ -853,8 +859,9 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     goal at the end (``promp.phase`` = 1) the optimised one is the demos' ProMP given the
     goal with the optimised change carried over (`transfer_deformation`, module
     docstring). With ``robot.refine_iterations`` > 0 (and ``promp.phase`` = 1) each
-    conditioned optimised ProMP is then re-optimised (`refine_conditioned`); its time
-    counts into ``condition_seconds``.
+    conditioned optimised ProMP with fewer than ``REFINE_BELOW`` of its samples clear and
+    within the limits is then re-optimised (`refine_conditioned`); its time counts into
+    ``condition_seconds``.
 
     Args:
         cfg: the experiment `Config` (read: promp.*).
@@ -895,7 +902,7 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     # (promp.phase < 1) is left to the conditioning alone
     refine = n_refine > 0 and float(pc.phase) == 1.0
     grasp = held_start(cfg, jt)
-    reach = {}
+    reach, refined = {}, {}
     for i in check_goal_ids(pc.condition_on, jt.goals.shape[0]):
         key, goal = goal_key(i), jt.goals[i - 1]
         start = time.perf_counter()
@@ -918,7 +925,20 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
                 conditioned[key], jt.setup, grasp, pc.observation_std, 0.0
             )
         if refine:
-            conditioned[key], _ = refine_conditioned(cfg, jt, conditioned[key], goal, start=grasp)
+            check = prob.evaluate(
+                prob.normalization.gaussian_to_normalized(
+                    trajectory_gaussian(conditioned[key], final_q.T)
+                ),
+                REFINE_CHECK_SAMPLES,
+                torch.Generator(device=final_q.mean.device).manual_seed(cfg.seed),
+            )
+            refined[key] = (
+                min(check["collision_free_rate"], check["joint_limit_rate"]) < REFINE_BELOW
+            )
+            if refined[key]:
+                conditioned[key], _ = refine_conditioned(
+                    cfg, jt, conditioned[key], goal, start=grasp
+                )
         elapsed += time.perf_counter() - start
         demos_conditioned[key] = condition_on_end_effector(
             demos, jt.setup, goal, pc.observation_std, pc.phase
@@ -934,6 +954,7 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
             pc.samples,
             pc.phase,
             reach.get(key),
+            refined.get(key),
         )
     stage = ProMPStage(
         optimised=optimised,
