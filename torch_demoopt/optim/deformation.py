@@ -84,7 +84,7 @@ __all__ = ["SmoothDeformation", "optimize_deformation"]
 
 # inner iterations per update: 10 and 40 gave the same results on the ten letter scenes
 # (docs/design-notes.md, "Deformation family"), 10 at a quarter of the time
-_LBFGS_ITERATIONS = 10
+_LBFGS_ITERATIONS = 5
 # converged when a block of `patience` iterations adds less than this fraction of the
 # objective gained since d (the KUKA's goal term otherwise inches on for 100 iterations);
 # 1 % stopped runs on multi-modal demos while a tail of 5 % still left the obstacle
@@ -153,16 +153,23 @@ class SmoothDeformation:
 
     def kl(self, theta1: Tensor, theta2: Tensor | None = None) -> Tensor:
         """KL(q_theta1 || q_theta2) [nats], closed form; theta2=None: KL(q_theta1 || d)."""
-        d1, l1 = self.fields(theta1)
-        if theta2 is None:
-            d2, l2 = torch.zeros_like(d1), torch.zeros_like(l1)
-        else:
-            d2, l2 = self.fields(theta2)
-        r = (l1 - l2).exp()
-        shift = (d1 - d2) * (-l2).exp()
+        return self.kl_fields(self.fields(theta1), None if theta2 is None else self.fields(theta2))
+
+    def kl_fields(
+        self, fields1: tuple[Tensor, Tensor], fields2: tuple[Tensor, Tensor] | None = None
+    ) -> Tensor:
+        """`kl` from the members' fields (delta, log a), each (M,); None: d itself."""
+        d1, l1 = fields1
+        r = l1.exp()
+        shift = d1
+        if fields2 is not None:
+            d2, l2 = fields2
+            r = r * (-l2).exp()
+            shift = (d1 - d2) * (-l2).exp()
+            l1 = l1 - l2
         M = r.numel()  # noqa: N806
         quad = shift @ (self.precision @ shift)
-        return 0.5 * (r @ (self._trace @ r) - M + quad) + (l2 - l1).sum()
+        return 0.5 * (r @ (self._trace @ r) - M + quad) - l1.sum()
 
     def gaussian(self, theta: Tensor) -> TrajectoryGaussian:
         """q_theta as a trajectory Gaussian: mean (T, D), covariance a Sigma_D a."""
@@ -259,19 +266,27 @@ def _maximise(
     if not getattr(reward_fn, "pointwise", True) or bool(moving.all()):
         steps = slice(None)
 
+    # the rollouts at those steps only: x = mu + delta + a u there (`SmoothDeformation.apply`)
+    T, D = family.T, family.D  # noqa: N806
+    mu_steps = family.mu.reshape(T, D)[steps]
+    u_steps = u.reshape(-1, T, D)[:, steps]
+    fields0 = family.fields(theta0) if eta > 0 else None
+
     def closure() -> Tensor:
         opt.zero_grad()
-        theta = full(v)
-        r = reward_fn(_rollouts(family, theta, u, project, steps))
+        fields = family.fields(full(v))
+        delta, log_a = (f.reshape(T, D)[steps] for f in fields)
+        x = mu_steps + delta + log_a.exp() * u_steps
+        r = reward_fn(x if project is None else project(x))
         if not r.requires_grad:
             raise UserInputError(
                 "optimizer.policy=deformation needs a reward that torch autograd can "
                 "differentiate (the obstacle rewards of torch_demoopt.costs are); this "
                 "reward_fn returned a tensor without gradient: use optimizer.policy=gaussian"
             )
-        loss = -(weight * r.sum(-1)).sum() + B * family.kl(theta)
-        if eta > 0:
-            loss = loss + eta * family.kl(theta, theta0)
+        loss = -(weight * r.sum(-1)).sum() + B * family.kl_fields(fields)
+        if fields0 is not None:
+            loss = loss + eta * family.kl_fields(fields, fields0)
         loss.backward()
         return loss
 
