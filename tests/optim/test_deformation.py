@@ -374,9 +374,10 @@ def test_settled_is_a_paired_comparison_of_the_block_averages(d):
     start = float(reward(family.apply(family.zeros(), u)).sum(-1).mean())
     still = [family.zeros()] * 6
     assert _settled(family, still, 3, u, reward, None, 0.05, start)  # no change: settled
-    # a run that moves the mean off the obstacle block by block is not settled
+    # a run that moves the mean off the obstacle block by block is not settled (B small,
+    # so that the objective is the reward's gain: its KL grows quadratically with the shift)
     shift = family.zeros()
     shift[0] = 1.0
     moving = [k * 0.3 * shift for k in range(6)]
-    assert not _settled(family, moving, 3, u, reward, None, 0.05, start)
-    assert not _settled(family, moving[:5], 3, u, reward, None, 0.05, start)  # < 2 blocks
+    assert not _settled(family, moving, 3, u, reward, None, 0.005, start)
+    assert not _settled(family, moving[:5], 3, u, reward, None, 0.005, start)  # < 2 blocks

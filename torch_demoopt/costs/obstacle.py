@@ -80,7 +80,7 @@ class ObstacleReward:
         """
         d = self.sdf(x).to(dtype=x.dtype, device=x.device)  # (N, T)
         eps = self.safety_radius
-        return -self.weight * (eps - d).clamp(min=0) / eps
+        return (d - eps).clamp(max=0.0) * (self.weight / eps)
 
 
 def collision_free(x: torch.Tensor, sdf: SDF, margin: float = 0.0) -> torch.Tensor:

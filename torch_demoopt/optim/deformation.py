@@ -146,10 +146,11 @@ class SmoothDeformation:
 
     def sample_deviations(self, n: int, generator: torch.Generator | None) -> Tensor:
         """(n, M) x_d - mu_D for n samples x_d of d."""
+        # drawn in single precision (5x faster than double on CPU; rollouts need no more)
         z = torch.randn(
-            n, self.mu.numel(), generator=generator, dtype=self.mu.dtype, device=self.mu.device
+            n, self.mu.numel(), generator=generator, dtype=torch.float32, device=self.mu.device
         )
-        return z @ self.chol.T
+        return z.to(self.mu.dtype) @ self.chol.T
 
     def kl(self, theta1: Tensor, theta2: Tensor | None = None) -> Tensor:
         """KL(q_theta1 || q_theta2) [nats], closed form; theta2=None: KL(q_theta1 || d)."""

@@ -188,19 +188,26 @@ class GridSDF:
             )
         batch = points.shape[:-1]
         p = points.reshape(-1, self.dim).to(dtype=self.dtype, device=self.device)  # (P, dim)
-        if not bool(torch.isfinite(p).all()):
-            # grid_sample indexes memory from the coordinates: a NaN there can crash the
-            # process instead of raising
+        # grid_sample indexes memory from the coordinates: a NaN there can crash the process
+        # instead of raising (one sum finds a NaN or inf anywhere; the full test confirms it)
+        if not bool(torch.isfinite(p.sum())) and not bool(torch.isfinite(p).all()):
             raise FloatingPointError("GridSDF was asked for the distance of NaN or inf points")
-        inside = torch.clamp(p, self.lower, self.upper)  # (P, dim)
-        # (P,) distance to the box, 0 inside it (points rarely leave it: skip the norm then)
-        beyond = None if torch.equal(p, inside) else torch.linalg.vector_norm(p - inside, dim=-1)
         scale = 2.0 / (self.upper - self.lower)  # (dim,): the box onto [-1, 1]
-        u = torch.addcmul(-1.0 - self.lower * scale, inside, scale)  # (P, dim) in [-1, 1]
+        u = torch.addcmul(-1.0 - self.lower * scale, p, scale)  # (P, dim), [-1, 1] in the box
         inp = self.values[None, None]  # (1, 1, [Z,] Y, X)
         grid = u.reshape((1,) * self.dim + u.shape)  # (1, [1,] 1, P, dim), last axis (x, y[, z])
+        # border padding reads a point beyond the box at its nearest point of the box
         d = F.grid_sample(inp, grid, mode="bilinear", padding_mode="border", align_corners=True)
-        d = d.reshape(-1) if beyond is None else d.reshape(-1) + beyond  # (P,)
+        d = d.reshape(-1)  # (P,)
+        # the points outside the box (usually a few; a flat test: reductions over the short
+        # last axis are slow on CPU)
+        outside = torch.nonzero((u.abs() > 1.0).reshape(-1)).reshape(-1)
+        if outside.numel() > 0:  # add their distance to the box
+            beyond = torch.unique(outside // self.dim)
+            ub = u[beyond]
+            d = d.index_add(
+                0, beyond, torch.linalg.vector_norm((ub - ub.clamp(-1.0, 1.0)) / scale, dim=-1)
+            )
         return d.reshape(batch).to(dtype=points.dtype, device=points.device)
 
     def gradient(self, points: torch.Tensor) -> torch.Tensor:
