@@ -261,8 +261,8 @@ def test_an_infeasible_run_says_what_to_change(tmp_path):
         [
             *args,
             "scene.obstacles=[{kind: circle, center: [-15.7, 13.9], radius: 13}]",
-            "optimizer.iterations=2",
-            "optimizer.patience=2",
+            "optimizer.iterations=1",
+            "optimizer.patience=1",
             "logger.figures=false",
             f"hydra.run.dir={run_dir}",
         ],
