@@ -45,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from evaluate_letters import machine_info, source_fingerprint  # noqa: E402
 from pick_place_table import compose  # noqa: E402
 
-from torch_demoopt.costs.joint_limits import clip_to_limits  # noqa: E402
+from torch_demoopt.costs.joint_limits import clip_to_limits, joint_limit_rate  # noqa: E402
 from torch_demoopt.costs.robot_obstacle import robot_collision_free  # noqa: E402
 from torch_demoopt.metrics import compute_metrics, joint_metrics  # noqa: E402
 from torch_demoopt.optim.optimize import optimize  # noqa: E402
@@ -140,6 +140,8 @@ def _run_task_ik(overrides: list[str]) -> dict:
         "kl_to_demos": m["kl_to_demos"],
         "variance_ratio_far": m["variance_ratio_far"],
         "optimize_seconds": m["optimize_seconds"],
+        # measured, not assumed: the IK'd samples within the joint limits at every step
+        "ik_joint_limit_rate": joint_limit_rate(mapped.samples.q, *setup.limits),
         **{k: v for k, v in rm.items() if k != "warnings"},
     }
 
@@ -508,7 +510,7 @@ def main() -> None:
         f"{_f(lj['ee_variance_ratio_far'])} | {_f(lj['ik_max_error'], '{:.1e}')} | "
         f"{_f(lj['kl_to_demos'], '{:.1f}')} | {lj['optimize_seconds']:.2f} |",
         f"| task + IK | {_f(lt['arm_collision_free_rate'])} (IK'd samples) | "
-        f"{_f(lt['collision_free_rate'])} | 1.000 (IK within limits) | "
+        f"{_f(lt['collision_free_rate'])} | {_f(lt['ik_joint_limit_rate'])} (IK'd samples) | "
         f"{_f(lt['mean_max_deviation'])} | {_f(lt['variance_ratio_far'])} | "
         f"{_f(lt['ik_max_error'], '{:.1e}')} | {_f(lt['kl_to_demos'], '{:.1f}')} | "
         f"{lt['optimize_seconds']:.2f} |",

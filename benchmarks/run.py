@@ -1,7 +1,8 @@
-"""Timing benchmark of the optimisation loop (issue 2: letter <= 0.3 s, 3-D <= 0.1 s).
+"""Timing benchmark of the optimisation loop (issues 2 and 14: letter <= 0.3 s, 3-D <= 0.1 s).
 
-Two fixed problems, each run for exactly 100 iterations (``tol=0`` switches the
-convergence test off, so every run does the same work):
+Two fixed problems, each run with the optimiser's default configuration as a user runs it
+(`OptimizerConfig()`: the deformation policy, stopping when its convergence test says so,
+so the iterations are reported with the time):
 
 - **letter**: LASA heee at T = 41, D = 2, the standard letter scene of
   `evaluate_letters.py` (circle r = 3 mm on the demo mean at t = 15, safety radius 1 mm,
@@ -11,19 +12,18 @@ convergence test off, so every run does the same work):
   per goal) and one sphere on the demo mean at the top of the arcs, which the middle demos
   cross; 96^3 grid SDF (the library's 3-D default resolution).
 
-Everything else is the optimiser's dataclass defaults (B = 1, coupled windows, chain
-merge). Each problem: one warm-up run, then the median of 3 timed runs, reported per run
-and per iteration, against the targets. One extra letter run is profiled with cProfile
+Each problem: one warm-up run, then the median of 3 timed runs (seeds 0-2), reported per
+run and per iteration, against the targets. One extra letter run is profiled with cProfile
 (top 15 functions by cumulative time, and by own time) so the slow parts are visible.
 
 **Dispatch floor.** Each problem's tensor operations per iteration are counted (a
 `TorchFunctionMode` that counts every torch call except attribute reads such as `.shape`,
-over a 21- minus a 1-iteration run), and the cost of one operation on tiny tensors is
-measured (the median over add, mul, sum, where, bmm and a Cholesky factorisation of 3x3
-inputs, in inference mode, as the update runs). Their product is what the iteration would
-cost in eager PyTorch if every operation's arithmetic took no time at all: a lower bound
-for this sequence of operations, which tells whether a target is reachable by faster
-arithmetic or only by fewer operations.
+over a 21- minus a 1-iteration run with the convergence test off), and the cost of one
+operation on tiny tensors is measured (the median over add, mul, sum, where, bmm and a
+Cholesky factorisation of 3x3 inputs, in inference mode). Their product, times the run's
+iterations, is what the run would cost in eager PyTorch if every operation's arithmetic
+took no time at all: a lower bound for this sequence of operations, which tells whether a
+target is reachable by faster arithmetic or only by fewer operations.
 
 Run: ``.venv/bin/python benchmarks/run.py`` (from the repo root). Writes
 benchmarks/results.json and benchmarks/timing.png; prints a table.
@@ -65,8 +65,6 @@ from torch_demoopt.optim.optimize import (  # noqa: E402
 from torch_demoopt.scene import GridSDF, Sphere  # noqa: E402
 
 REPEATS = 3
-ITERATIONS = 100
-SAMPLES = 200
 TARGETS = {"letter": 0.3, "3d": 0.1}  # seconds per run (issue 2)
 
 
@@ -145,7 +143,7 @@ def problem_letter(dtype: torch.dtype = torch.float64) -> dict:
 
 # ------------------------------------------------------------------------ timing
 def one_run(problem: dict, seed: int):
-    config = OptimizerConfig(samples=SAMPLES, iterations=ITERATIONS, tol=0.0)
+    config = OptimizerConfig()
     gen = torch.Generator().manual_seed(seed)
     t0 = time.perf_counter()
     res = optimize(
@@ -177,7 +175,7 @@ def time_problem(name: str, problem: dict) -> dict:
         "D": d.D,
         "K": int(problem["positions"].shape[0]),
         "window": int(problem["window"].size),
-        "samples": SAMPLES,
+        "samples": OptimizerConfig().samples,
         "iterations": int(statistics.median(iters)),
         "seconds_per_run_median": med,
         "seconds_per_run_all": walls,
@@ -209,7 +207,7 @@ def ops_per_iteration(problem: dict) -> float:
     """Tensor operations of one iteration: a 21- minus a 1-iteration run, over 20."""
     counts = []
     for iterations in (1, 21):
-        config = OptimizerConfig(samples=SAMPLES, iterations=iterations, tol=0.0)
+        config = OptimizerConfig(iterations=iterations, tol=0.0)
         with _CountOps() as counter:
             optimize(
                 problem["demos"],
@@ -301,7 +299,7 @@ def plot(rows: list[dict], path: Path) -> None:
         )
     ax.set_xticks(list(xs), labels)
     ax.set_yscale("log")
-    ax.set_ylabel(f"seconds per run ({ITERATIONS} iterations, {SAMPLES} samples)")
+    ax.set_ylabel("seconds per run (default configuration)")
     ax.set_title(f"optimize() on 1 thread, torch {torch.__version__}")
     ax.legend()
     fig.savefig(path, dpi=110)
@@ -319,7 +317,7 @@ def main() -> None:
         row["dispatch_us_per_op"] = per_op
         row["dispatch_floor_ms_per_iteration"] = row["ops_per_iteration"] * per_op * 1e-3
         row["dispatch_floor_seconds_per_run"] = (
-            row["dispatch_floor_ms_per_iteration"] * ITERATIONS * 1e-3
+            row["dispatch_floor_ms_per_iteration"] * row["iterations"] * 1e-3
         )
     print("profiling one letter run (cProfile)", flush=True)
     prof = profile_letter(problems["letter"])
@@ -331,12 +329,8 @@ def main() -> None:
         "settings": {
             "repeats": REPEATS,
             "warmup": 1,
-            "iterations": ITERATIONS,
-            "samples": SAMPLES,
-            "tol": 0.0,
-            "optimizer_defaults_otherwise": True,
-            "merge": MergeConfig().kind,
-            "coupled": WindowConfig().coupled,
+            "optimizer": "OptimizerConfig() defaults (converged by its own test)",
+            "policy": OptimizerConfig().policy,
             "letter": "LASA heee, T=41, circle r=3 mm at demo mean t=15, safety 1 mm, "
             "weight 100, GridSDF 256^2 over demo bounds + 10 mm",
             "3d": "9 synthetic pick-and-place demos (3 goals x 3), T=15, sphere r=0.05 m at "

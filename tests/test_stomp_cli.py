@@ -2,14 +2,11 @@
 
 `run_stomp` is called directly on a problem of the letter task (the smooth toy demos,
 no LASA needed) and its files are checked against independent computations. The CLI test
-(``experiments/optimize.py method=stomp``) runs once the config schema has a ``method``
-key and the script dispatches to `run_stomp`, and skips until then.
+(``experiments/optimize.py method=stomp``) runs the same job end to end.
 """
 
-import dataclasses
 import json
 import math
-from pathlib import Path
 
 import pytest
 import torch
@@ -27,11 +24,6 @@ from torch_demoopt.tasks.stomp_run import (
     stomp_config,
 )
 
-SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "optimize.py"
-# method=stomp needs the schema key and the entry point's dispatch to tasks/stomp_run.py
-HAS_METHOD = "method" in {f.name for f in dataclasses.fields(Config)} and (
-    "run_stomp" in SCRIPT.read_text()
-)
 PNG = b"\x89PNG\r\n\x1a\n"
 OBSTACLE = {"kind": "circle", "center": [0.5, 0.95], "radius": 0.1}
 
@@ -192,7 +184,6 @@ TINY = [
 ]
 
 
-@pytest.mark.skipif(not HAS_METHOD, reason="experiments/optimize.py has no method=stomp yet")
 def test_cli_method_stomp_end_to_end(tmp_path):
     run_dir = tmp_path / "run"
     proc = run_cli([*TINY, f"hydra.run.dir={run_dir}"], cwd=tmp_path)
@@ -214,7 +205,6 @@ def test_cli_method_stomp_end_to_end(tmp_path):
     torch.testing.assert_close(res["trajectory"], ref.trajectory, rtol=0, atol=0)
 
 
-@pytest.mark.skipif(not HAS_METHOD, reason="experiments/optimize.py has no method=stomp yet")
 def test_cli_bad_stomp_value_exits_2(tmp_path):
     run_dir = tmp_path / "run"
     proc = run_cli([*TINY, "stomp.rollouts=1", f"hydra.run.dir={run_dir}"], cwd=tmp_path)

@@ -381,3 +381,20 @@ def test_settled_is_a_paired_comparison_of_the_block_averages(d):
     moving = [k * 0.3 * shift for k in range(6)]
     assert not _settled(family, moving, 3, u, reward, None, 0.005, start)
     assert not _settled(family, moving[:5], 3, u, reward, None, 0.005, start)  # < 2 blocks
+
+
+def test_inner_steps_grow_with_the_free_parameters():
+    """5 L-BFGS steps up to 100 free parameters (letters, pick-and-place: 30-70), one more
+    per 20 beyond, at most 10 (the KUKA's 210)."""
+    from torch_demoopt.optim.deformation import _inner_steps
+
+    assert [_inner_steps(n) for n in (1, 54, 100, 101, 120, 199, 210, 10_000)] == [
+        5,
+        5,
+        5,
+        6,
+        6,
+        10,
+        10,
+        10,
+    ]

@@ -82,9 +82,13 @@ from torch_demoopt.optim.history import HISTORY_TAGS, check_reward, converged, r
 
 __all__ = ["SmoothDeformation", "optimize_deformation"]
 
-# inner iterations per update: 10 and 40 gave the same results on the ten letter scenes
-# (docs/design-notes.md, "Deformation family"), 10 at a quarter of the time
-_LBFGS_ITERATIONS = 5
+# inner L-BFGS steps per update: 5, one more per 20 free parameters beyond 100, at most 10.
+# Each iterate fits its own rollouts and the run averages the iterates, so an inner solve
+# need not converge: 5 steps beat 10 on the robustness scenes (30-70 free parameters) and
+# take half the time, while the KUKA's 210 parameters need 10 (its joint jerk ratio rises
+# from 1.7-1.8 to 1.9-2.4 at 5; docs/design-notes.md, "Five inner L-BFGS steps")
+_LBFGS_STEPS = (5, 10)
+_LBFGS_PARAMETERS_PER_STEP = 20
 # converged when a block of `patience` iterations adds less than this fraction of the
 # objective gained since d (the KUKA's goal term otherwise inches on for 100 iterations);
 # 1 % stopped runs on multi-modal demos while a tail of 5 % still left the obstacle
@@ -230,6 +234,12 @@ def _strata(r: Tensor, n: int, generator: torch.Generator | None) -> tuple[Tenso
     return torch.cat(index), torch.cat(weight)
 
 
+def _inner_steps(n: int) -> int:
+    """L-BFGS steps of an inner solve over n free parameters (`_LBFGS_STEPS`)."""
+    low, high = _LBFGS_STEPS
+    return min(high, max(low, math.ceil(n / _LBFGS_PARAMETERS_PER_STEP)))
+
+
 def _maximise(
     family: SmoothDeformation,
     u: Tensor,
@@ -250,7 +260,7 @@ def _maximise(
     opt = torch.optim.LBFGS(
         [v],
         lr=1.0,
-        max_iter=_LBFGS_ITERATIONS,
+        max_iter=_inner_steps(start.numel()),
         tolerance_grad=1e-7,
         tolerance_change=1e-9,
         line_search_fn="strong_wolfe",
