@@ -312,3 +312,19 @@ def test_an_infeasible_run_returns_the_best_distribution_found(demos_2d):
     start = res.initial.windows(res.window_starts, 5)
     torch.testing.assert_close(res.windows.covariance, start.covariance)
     torch.testing.assert_close(res.windows.mean, start.mean)
+
+
+@pytest.mark.parametrize("policy", ["deformation", "gaussian"])
+def test_progress_bar_stays_off_when_stderr_is_not_a_terminal(demos_2d, capsys, policy):
+    """A run piped to a file must not fill it with one endless progress-bar line."""
+    d = fit_trajectory_gaussian(demos_2d)
+    optimize(
+        d,
+        circle_reward([0.5, 0.6], 0.1),
+        OptimizerConfig(policy=policy, iterations=3),
+        WindowConfig(size="5"),
+        generator=torch.Generator().manual_seed(0),
+        progress=True,
+    )
+    captured = capsys.readouterr()
+    assert "REPS" not in captured.err and "it/s" not in captured.err

@@ -297,7 +297,7 @@ def optimize(
         generator: randomness of the rollouts.
         init: starting policy; default: demo mean with diag(Sigma_D) + zeta (seed 3.1.3).
         callback: called after every iteration with (iteration, stats, samples).
-        progress: show a progress bar.
+        progress: show a progress bar (on a terminal only: none when stderr is a file or pipe).
         project: maps sampled trajectories (..., T', D) onto the feasible set before they
             are evaluated and used, e.g. clipping to joint limits (the seed's section 3.3.2,
             as in STOMP: "the noisy rollouts are cut at the limits"); the weighted updates
@@ -363,7 +363,7 @@ def optimize(
     status = "max_iterations"
     it = 0
     longest = 0.0  # the longest iteration so far [s]
-    bar = tqdm(range(config.iterations), disable=not progress, desc="REPS", leave=False)
+    bar = tqdm(range(config.iterations), disable=None if progress else True, desc="REPS", leave=False)
     for it in bar:
         iteration_start = time.perf_counter()
         if window.coupled:
