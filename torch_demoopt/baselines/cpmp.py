@@ -572,7 +572,9 @@ def constrained_promp(
     status = "max_iterations"
     it = 0  # outer iterations done
     callback_seconds = 0.0
-    bar = tqdm(range(config.outer_iterations), disable=None if progress else True, desc="CPMP", leave=False)
+    bar = tqdm(
+        range(config.outer_iterations), disable=None if progress else True, desc="CPMP", leave=False
+    )
     for _ in bar:
         it += 1
         inner = _lbfgs(params, lambda lam=lam, rho=rho: augmented_lagrangian(lam, rho), config)

@@ -501,7 +501,9 @@ def stomp(
     reused: Tensor | None = None  # (reuse, T, D) cheapest rollouts of the last iteration
     noise_std = float(config.noise_std)
     it = 0
-    bar = tqdm(range(config.iterations), disable=None if progress else True, desc="STOMP", leave=False)
+    bar = tqdm(
+        range(config.iterations), disable=None if progress else True, desc="STOMP", leave=False
+    )
     for it in bar:
         z = torch.randn(config.rollouts, T - 2, D, generator=generator, dtype=dtype, device=device)
         eps = torch.einsum("ij,kjd->kid", factor, z) * (noise_std * scale)  # (K, n, D)

@@ -333,7 +333,9 @@ def optimize_deformation(
     recent: list[Tensor] = []  # the last 2 x `patience` iterates (the last block is averaged)
     best_reward, best_theta = -math.inf, theta
     status, it, longest = "max_iterations", 0, 0.0
-    bar = tqdm(range(config.iterations), disable=None if progress else True, desc="REPS", leave=False)
+    bar = tqdm(
+        range(config.iterations), disable=None if progress else True, desc="REPS", leave=False
+    )
     for it in bar:
         iteration_start = time.perf_counter()
         u = family.sample_deviations(rollouts, generator)

@@ -363,7 +363,9 @@ def optimize(
     status = "max_iterations"
     it = 0
     longest = 0.0  # the longest iteration so far [s]
-    bar = tqdm(range(config.iterations), disable=None if progress else True, desc="REPS", leave=False)
+    bar = tqdm(
+        range(config.iterations), disable=None if progress else True, desc="REPS", leave=False
+    )
     for it in bar:
         iteration_start = time.perf_counter()
         if window.coupled:
