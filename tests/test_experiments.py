@@ -109,7 +109,7 @@ EXPECT = {
     "fig_3_16_letter_windows": {
         "task.name": "letter",
         "task.shape": "heee",
-        "scene.obstacles.0.center": [-15.7, 13.9],
+        "scene.obstacles.0.on_demo_mean": 0.375,  # t = 15 of 41
         "hydra.sweeper.params": {"window.size": "41,21,11,3"},
     },
     "fig_3_18_two_link_ik": {

@@ -1,14 +1,15 @@
-# One circle placed across the LASA `heee` demonstrations [mm].
-# Its centre is the demo mean at time step 15 of T=41 (load_lasa("heee", 41).positions
-# .mean(0)[15] = (-15.716, 13.882)), rounded to 0.1; radius 3. Other shapes or T need
-# their own obstacle: scene.obstacles=[{kind: circle, center: [x, y], radius: r}].
+# One circle placed across the demonstrations of the chosen letter [mm]: on the demo mean
+# at phase 0.375 (time step 15 of T=41; for LASA heee (-15.716, 13.882)), radius 3, so
+# task.shape=Worm gets the obstacle on Worm's mean. An explicit centre overrides it:
+# scene.obstacles.0.center=[x, y], or scene.obstacles=[{kind: circle, center: [x, y], radius: r}].
 defaults:
   - base_scene
   - _self_
 
 obstacles:
   - kind: circle
-    center: [-15.7, 13.9]
+    center: null          # null: on the demo mean at phase on_demo_mean
+    on_demo_mean: 0.375
     radius: 3.0
 safety_radius: 1.0       # eps_dist [mm]
 obstacle_weight: 100.0

@@ -120,3 +120,24 @@ def test_union_in_3d_scene_matches_primitives():
     # (0.4, *, 0.3): sqrt(0.05^2 + 0.05^2), closer than the sphere (sqrt(0.145) - 0.2)
     hand = torch.tensor([0.3, 0.2, (0.05**2 + 0.05**2) ** 0.5], **F64)
     torch.testing.assert_close(want, hand, rtol=0, atol=1e-12)
+
+
+def test_place_on_demo_mean_interpolates_the_mean_and_keeps_explicit_centres():
+    from torch_demoopt.scene.scene import place_on_demo_mean
+
+    mean = torch.stack([torch.arange(5.0), 10 * torch.arange(5.0)], -1).double()  # (5, 2)
+    entries = [
+        {"kind": "circle", "center": None, "on_demo_mean": 0.375, "radius": 1.0},
+        {"kind": "circle", "center": [7.0, 8.0], "on_demo_mean": 0.5, "radius": 1.0},
+        {"kind": "box", "center": [0.0, 0.0], "size": [1.0, 1.0]},
+    ]
+    placed = place_on_demo_mean(entries, mean)
+    assert placed[0] == {"kind": "circle", "center": [1.5, 15.0], "radius": 1.0}  # t = 1.5
+    assert placed[1] == {"kind": "circle", "center": [7.0, 8.0], "radius": 1.0}
+    assert placed[2] is entries[2]
+    assert place_on_demo_mean([{"kind": "circle", "on_demo_mean": 1, "radius": 1}], mean)[0][
+        "center"
+    ] == [4.0, 40.0]
+    for bad in (1.5, -0.1, "mid", True):
+        with pytest.raises(UserInputError, match="obstacle 0: on_demo_mean must be a phase"):
+            place_on_demo_mean([{"kind": "circle", "on_demo_mean": bad, "radius": 1}], mean)

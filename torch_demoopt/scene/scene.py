@@ -22,7 +22,7 @@ from torch_demoopt.errors import UserInputError
 from torch_demoopt.scene.grid_sdf import GridSDF, _per_axis, _resolution
 from torch_demoopt.scene.primitives import Box, Primitive, Sphere, primitive_from_dict, union_sdf
 
-__all__ = ["Scene"]
+__all__ = ["Scene", "place_on_demo_mean"]
 
 
 class Scene:
@@ -205,3 +205,45 @@ def check_start_and_goal(sdf, trajectories: torch.Tensor, units: str = "") -> No
         + f" (distance {float(dist[k, e]):.3g}); a movement cannot {where} inside an obstacle:"
         " move or shrink that obstacle (scene.obstacles)."
     )
+
+
+def place_on_demo_mean(obstacles: Sequence, mean: torch.Tensor) -> list:
+    """Obstacle entries whose centre is given as a point of the demo mean.
+
+    An entry ``{kind: circle, center: null, on_demo_mean: s, radius: r}`` gets the demo
+    mean at phase s in [0, 1] (time step s (T - 1), linearly interpolated) as its centre,
+    so a default obstacle follows whichever demonstrations are loaded (the standard letter
+    scene: s = 0.375, step 15 of 41). An explicit centre wins: ``center: [x, y]`` with
+    ``on_demo_mean`` keeps the centre (a config that overrides ``scene.obstacles.0.center``
+    moves the default obstacle). Entries without ``on_demo_mean`` pass unchanged.
+
+    Args:
+        obstacles: config entries (mappings), as for `Scene.from_config`.
+        mean: (T, dim) the demo mean [world units].
+
+    Returns:
+        The entries, each a plain dict without ``on_demo_mean``.
+    """
+    T = mean.shape[0]  # noqa: N806
+    out = []
+    for i, entry in enumerate(obstacles if obstacles is not None else []):
+        if not isinstance(entry, Mapping) or "on_demo_mean" not in entry:
+            out.append(entry)
+            continue
+        e = dict(entry)
+        phase = e.pop("on_demo_mean")
+        if e.get("center") is None:
+            ok = isinstance(phase, numbers.Real) and not isinstance(phase, bool)
+            if not ok or not (0.0 <= float(phase) <= 1.0):
+                raise UserInputError(
+                    f"obstacle {i}: on_demo_mean must be a phase in [0, 1] (the point of "
+                    f"the demo mean the obstacle sits on), got {phase!r}."
+                )
+            t = float(phase) * (T - 1)
+            lo = min(int(math.floor(t)), T - 1)
+            hi = min(lo + 1, T - 1)
+            w = t - lo
+            centre = (1.0 - w) * mean[lo] + w * mean[hi]
+            e["center"] = [float(v) for v in centre]
+        out.append(e)
+    return out
