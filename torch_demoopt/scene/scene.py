@@ -12,6 +12,7 @@ nothing turns into NaN), and the obstacle reward is exactly zero.
 
 from __future__ import annotations
 
+import logging
 import math
 import numbers
 from collections.abc import Mapping, Sequence
@@ -23,6 +24,8 @@ from torch_demoopt.scene.grid_sdf import GridSDF, _per_axis, _resolution
 from torch_demoopt.scene.primitives import Box, Primitive, Sphere, primitive_from_dict, union_sdf
 
 __all__ = ["Scene", "place_on_demo_mean"]
+
+log = logging.getLogger(__name__)
 
 
 class Scene:
@@ -245,5 +248,11 @@ def place_on_demo_mean(obstacles: Sequence, mean: torch.Tensor) -> list:
             w = t - lo
             centre = (1.0 - w) * mean[lo] + w * mean[hi]
             e["center"] = [float(v) for v in centre]
+            log.info(
+                "obstacle %d on the demo mean at phase %s: center %s",
+                i,
+                phase,
+                [round(c, 3) for c in e["center"]],
+            )
         out.append(e)
     return out

@@ -16,8 +16,7 @@ Besides files and LASA shapes, ``task.demos`` may name one of the thesis' toy se
 
 from __future__ import annotations
 
-import logging
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
@@ -31,8 +30,6 @@ from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.scene import GridSDF, Scene
 from torch_demoopt.scene.scene import check_start_and_goal, place_on_demo_mean
-
-log = logging.getLogger(__name__)
 
 __all__ = ["DEFAULT_GRID_RESOLUTION", "LetterProblem", "build_letter_problem", "resolve_device"]
 
@@ -129,15 +126,7 @@ def build_letter_problem(cfg) -> LetterProblem:
             "its obstacles as primitives (scene.obstacles) only; meshes and point clouds "
             "are read by task=pick_place."
         )
-    obstacles = place_on_demo_mean(list(sc.obstacles or []), demos.positions.mean(0))
-    for i, (given, placed) in enumerate(zip(sc.obstacles or [], obstacles, strict=True)):
-        if isinstance(given, Mapping) and "on_demo_mean" in given and given.get("center") is None:
-            log.info(
-                "obstacle %d on the demo mean at phase %s: center %s",
-                i,
-                given["on_demo_mean"],
-                [round(c, 3) for c in placed["center"]],
-            )
+    obstacles = place_on_demo_mean(sc.obstacles, demos.positions.mean(0))
     scene = Scene.from_config(obstacles, demos.D, sc.safety_radius)
     if not (sc.grid_margin >= 0):
         raise UserInputError(
