@@ -23,8 +23,11 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(BIN)/python experiments/optimize.py
 
+# one single-threaded worker per core (pytest-xdist), a test file per worker at a time so
+# that a file's module fixtures run once; TEST_WORKERS=0 runs in this process
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(BIN)/python -m pytest -q
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 bench: $(STAMP)
 	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/run.py

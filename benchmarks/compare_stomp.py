@@ -51,15 +51,12 @@ import json
 import math
 import platform
 import statistics
-import sys
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from evaluate_letters import machine_info, source_fingerprint  # noqa: E402
+from evaluate_letters import machine_info, source_fingerprint
 
 from torch_demoopt.baselines import StompConfig, stomp, trajectory_metrics
 from torch_demoopt.costs import ObstacleReward, collision_free

@@ -53,16 +53,12 @@ from __future__ import annotations
 
 import json
 import platform
-import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
 
 import torch
-
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-from compare_stomp import (  # noqa: E402
+from compare_stomp import (
     MERGE_KINDS,
     N_SAMPLES,
     STOMP_VARIANTS,
@@ -79,14 +75,16 @@ from compare_stomp import (  # noqa: E402
     summarise,
     table,
 )
-from pick_place_table import compose  # noqa: E402
+from pick_place_table import compose
 
-from torch_demoopt.baselines import trajectory_metrics  # noqa: E402
-from torch_demoopt.costs import collision_free  # noqa: E402
-from torch_demoopt.metrics import far_steps  # noqa: E402
-from torch_demoopt.optim.windows import Windows  # noqa: E402
-from torch_demoopt.scene import Scene  # noqa: E402
-from torch_demoopt.tasks.pick_place import build_pick_place_problem  # noqa: E402
+from torch_demoopt.baselines import trajectory_metrics
+from torch_demoopt.costs import collision_free
+from torch_demoopt.metrics import far_steps
+from torch_demoopt.optim.windows import Windows
+from torch_demoopt.scene import Scene
+from torch_demoopt.tasks.pick_place import build_pick_place_problem
+
+HERE = Path(__file__).resolve().parent
 
 SETTINGS = ("a", "b", "c", "d")
 OBSTACLE_SETTINGS = ("B", "C", "D")  # A has no obstacle: a sanity check, not a comparison

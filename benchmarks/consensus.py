@@ -34,34 +34,31 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 
 import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from evaluate_letters import (  # noqa: E402
+from evaluate_letters import (
     SHAPES,
     letter_scene,
     machine_info,
     markdown_table,
     source_fingerprint,
 )
-from pick_place_table import compose  # noqa: E402
+from pick_place_table import compose
 
-from torch_demoopt.costs.obstacle import ObstacleReward  # noqa: E402
-from torch_demoopt.metrics import compute_metrics  # noqa: E402
-from torch_demoopt.optim.optimize import (  # noqa: E402
+from torch_demoopt.costs.obstacle import ObstacleReward
+from torch_demoopt.metrics import compute_metrics
+from torch_demoopt.optim.optimize import (
     CONSENSUS,
     MergeConfig,
     OptimizerConfig,
     WindowConfig,
     optimize,
 )
-from torch_demoopt.optim.windows import Windows  # noqa: E402
-from torch_demoopt.scene import Scene  # noqa: E402
-from torch_demoopt.tasks.pick_place import build_pick_place_problem  # noqa: E402
+from torch_demoopt.optim.windows import Windows
+from torch_demoopt.scene import Scene
+from torch_demoopt.tasks.pick_place import build_pick_place_problem
 
 HERE = Path(__file__).resolve().parent
 SEED = 0

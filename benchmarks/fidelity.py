@@ -27,14 +27,11 @@ from __future__ import annotations
 
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from evaluate_letters import (  # noqa: E402
+from evaluate_letters import (
     SHAPES,
     letter_scene,
     machine_info,
@@ -43,11 +40,11 @@ from evaluate_letters import (  # noqa: E402
     squared_jerk,
 )
 
-from torch_demoopt.baselines.cpmp import constrained_promp  # noqa: E402
-from torch_demoopt.costs.obstacle import ObstacleReward  # noqa: E402
-from torch_demoopt.distributions.fit import fit_trajectory_gaussian  # noqa: E402
-from torch_demoopt.optim.optimize import OptimizerConfig, WindowConfig, optimize  # noqa: E402
-from torch_demoopt.scene import GridSDF, Sphere  # noqa: E402
+from torch_demoopt.baselines.cpmp import constrained_promp
+from torch_demoopt.costs.obstacle import ObstacleReward
+from torch_demoopt.distributions.fit import fit_trajectory_gaussian
+from torch_demoopt.optim.optimize import OptimizerConfig, WindowConfig, optimize
+from torch_demoopt.scene import GridSDF, Sphere
 
 HERE = Path(__file__).resolve().parent
 N_SAMPLES = 1000

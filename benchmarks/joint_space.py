@@ -35,31 +35,26 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import torch
+from evaluate_letters import machine_info, source_fingerprint
+from pick_place_table import compose
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from evaluate_letters import machine_info, source_fingerprint  # noqa: E402
-from pick_place_table import compose  # noqa: E402
-
-from torch_demoopt.costs.joint_limits import clip_to_limits, joint_limit_rate  # noqa: E402
-from torch_demoopt.costs.robot_obstacle import robot_collision_free  # noqa: E402
-from torch_demoopt.metrics import compute_metrics, joint_metrics  # noqa: E402
-from torch_demoopt.optim.optimize import optimize  # noqa: E402
-from torch_demoopt.robots import (  # noqa: E402
+from torch_demoopt.costs.joint_limits import clip_to_limits, joint_limit_rate
+from torch_demoopt.costs.robot_obstacle import robot_collision_free
+from torch_demoopt.pipeline import compose as compose_config
+from torch_demoopt.pipeline import run
+from torch_demoopt.robots import (
     IIWA14_SPHERES,
     IIWA14_URDF,
     KinematicChain,
     RobotSpheres,
 )
-from torch_demoopt.tasks import TASKS, build_joint_task, build_robot  # noqa: E402
-from torch_demoopt.tasks.joint import (  # noqa: E402
+from torch_demoopt.tasks import TASKS, build_joint_task
+from torch_demoopt.tasks.joint import (
     DEFAULT_BASES,
-    joint_promp_stage,
-    map_task_result,
 )
 
 HERE = Path(__file__).resolve().parent
@@ -68,81 +63,34 @@ TARGET_SECONDS = 2.0
 BATCHES = (1_000, 10_000, 100_000)
 
 
+QUIET = ("logger.figures=false", "logger.tensorboard=false", "logger.progress=false")
+
+
 def _run_joint(overrides: list[str]) -> dict:
-    conf = compose(overrides)
-    task = TASKS[conf.task.name](conf)
-    t0 = time.perf_counter()
-    jt = build_joint_task(conf, task)
-    ik_seconds = time.perf_counter() - t0
-    prob = jt.joint
-    g = torch.Generator().manual_seed(conf.seed + 1)
-    before = prob.evaluate(prob.demo_dist, 1000, g)
-    result = optimize(
-        prob.demo_dist,
-        jt.reward_fn,  # whole-arm reward + the end-effector goal term
-        conf.optimizer,
-        conf.window,
-        conf.merge,
-        generator=torch.Generator().manual_seed(conf.seed),
-        project=prob.project,
-    )
-    m = joint_metrics(
-        prob,
-        result.final,
-        result,
-        task.demo_dist,
-        result.windows.T,
-        torch.Generator().manual_seed(conf.seed + 1),
-    )
-    out = {
+    """One joint-space job as the CLI runs it (`torch_demoopt.run`), plus the whole-arm
+    collision-free rate of the IK'd demos' distribution before optimising."""
+    out = run(compose_config(*overrides, *QUIET))
+    prob = out.joint.joint
+    before = prob.evaluate(prob.demo_dist, 1000, torch.Generator().manual_seed(out.config.seed + 1))
+    return {
         "overrides": overrides,
         "spheres": len(prob.spheres),
-        "elbow": getattr(jt.setup.robot, "elbow", None),  # the planar arm's IK branch
-        "ik_seconds": ik_seconds,
+        "elbow": getattr(out.joint.setup.robot, "elbow", None),  # the planar arm's IK branch
         "demos_collision_free_rate": before["collision_free_rate"],
-        **{k: m[k] for k in m if k != "warnings"},
+        **{k: v for k, v in out.metrics.items() if k != "warnings"},
     }
-    if jt.goals is not None and conf.promp.enabled:
-        _, cond = joint_promp_stage(conf, jt, result.final, torch.Generator().manual_seed(3))
-        out["conditioned"] = cond
-    return out
 
 
 def _run_task_ik(overrides: list[str]) -> dict:
-    conf = compose(overrides)
-    task = TASKS[conf.task.name](conf)
-    setup = build_robot(conf, task.demos.D, problem=task)
-    result = optimize(
-        task.demo_dist,
-        task.reward_fn,
-        conf.optimizer,
-        conf.window,
-        conf.merge,
-        generator=torch.Generator().manual_seed(conf.seed),
-    )
-    m = compute_metrics(
-        result.final,
-        result.demos,
-        task.sdf,
-        conf.scene.safety_radius,
-        result.windows.T,
-        result,
-        torch.Generator().manual_seed(conf.seed + 1),
-    )
-    mapped, rm = map_task_result(
-        conf, setup, result.final, task.sdf, torch.Generator().manual_seed(5)
-    )
+    """One task-space job with a robot (`torch_demoopt.run`): IK of the optimised samples."""
+    out = run(compose_config(*overrides, *QUIET))
+    m, arm = out.metrics, out.extra["robot"]
     # the same whole-arm test on 1000 samples would need 1000 IKs; 100 (robot.ik_samples)
     return {
         "overrides": overrides,
-        "collision_free_rate": m["collision_free_rate"],
-        "mean_max_deviation": m["mean_max_deviation"],
-        "kl_to_demos": m["kl_to_demos"],
-        "variance_ratio_far": m["variance_ratio_far"],
-        "optimize_seconds": m["optimize_seconds"],
+        **{k: v for k, v in m.items() if k != "warnings" and not isinstance(v, dict)},
         # measured, not assumed: the IK'd samples within the joint limits at every step
-        "ik_joint_limit_rate": joint_limit_rate(mapped.samples.q, *setup.limits),
-        **{k: v for k, v in rm.items() if k != "warnings"},
+        "ik_joint_limit_rate": joint_limit_rate(arm["ik_samples_q"], arm["lower"], arm["upper"]),
     }
 
 

@@ -31,26 +31,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import torch
+from evaluate_letters import machine_info, markdown_table, source_fingerprint
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from evaluate_letters import machine_info, markdown_table, source_fingerprint  # noqa: E402
-
-from torch_demoopt.config import register_configs  # noqa: E402
-from torch_demoopt.config.schema import check_choices  # noqa: E402
-from torch_demoopt.costs.obstacle import collision_free  # noqa: E402
-from torch_demoopt.metrics import compute_metrics, conditioned_metrics  # noqa: E402
-from torch_demoopt.optim.optimize import optimize  # noqa: E402
-from torch_demoopt.promp.pipeline import run_promp_stage  # noqa: E402
-from torch_demoopt.scene import Scene  # noqa: E402
-from torch_demoopt.scene.depth_camera import DEFAULT_CAMERA, synthetic_scan  # noqa: E402
-from torch_demoopt.scene.point_cloud import save_point_cloud  # noqa: E402
-from torch_demoopt.scene.primitives import primitive_from_dict  # noqa: E402
-from torch_demoopt.tasks import TASKS  # noqa: E402
+from torch_demoopt.costs.obstacle import collision_free
+from torch_demoopt.metrics import compute_metrics, conditioned_metrics
+from torch_demoopt.optim.optimize import optimize
+from torch_demoopt.pipeline import compose as compose_config
+from torch_demoopt.pipeline.job import prepare
+from torch_demoopt.promp.pipeline import run_promp_stage
+from torch_demoopt.scene import Scene
+from torch_demoopt.scene.depth_camera import DEFAULT_CAMERA, synthetic_scan
+from torch_demoopt.scene.point_cloud import save_point_cloud
+from torch_demoopt.scene.primitives import primitive_from_dict
+from torch_demoopt.tasks import TASKS
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -61,16 +58,9 @@ BOXES = [1, 2, 3, 4, 5]
 
 
 def compose(overrides: list[str]):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-    from omegaconf import OmegaConf
-
-    register_configs()
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = hydra_compose("config", overrides=overrides)
-    conf = OmegaConf.to_object(cfg)
-    check_choices(conf)  # also resolves window.consensus=auto, as the entry point does
-    return conf
+    """The schema object of these overrides, checked (and window.consensus=auto resolved)
+    as a run does it."""
+    return prepare(compose_config(*overrides))[0]
 
 
 def scan(setting: str) -> Path:

@@ -20,28 +20,25 @@ from __future__ import annotations
 
 import json
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import torch
+from evaluate_letters import machine_info, source_fingerprint
+from pick_place_table import compose
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from evaluate_letters import machine_info, source_fingerprint  # noqa: E402
-from pick_place_table import compose  # noqa: E402
-
-from torch_demoopt.optim.optimize import optimize  # noqa: E402
-from torch_demoopt.promp.pipeline import condition_on_goal, promp_from_distribution  # noqa: E402
-from torch_demoopt.scene.depth_camera import PinholeCamera, synthetic_scan  # noqa: E402
-from torch_demoopt.scene.point_cloud import (  # noqa: E402
+from torch_demoopt.optim.optimize import optimize
+from torch_demoopt.promp.pipeline import condition_on_goal, promp_from_distribution
+from torch_demoopt.scene.depth_camera import PinholeCamera, synthetic_scan
+from torch_demoopt.scene.point_cloud import (
     clear_cache,
     point_cloud_sdf,
     point_cloud_sdf_from_file,
     save_point_cloud,
 )
-from torch_demoopt.scene.primitives import primitive_from_dict  # noqa: E402
-from torch_demoopt.tasks import TASKS  # noqa: E402
+from torch_demoopt.scene.primitives import primitive_from_dict
+from torch_demoopt.tasks import TASKS
 
 HERE = Path(__file__).resolve().parent
 TARGETS = {"condition_ms": 1.0, "sdf_build_s": 2.0}

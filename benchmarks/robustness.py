@@ -64,21 +64,20 @@ from dataclasses import asdict
 from pathlib import Path
 
 import torch
+from evaluate_letters import fmt, machine_info, markdown_table, source_fingerprint
 from tqdm.auto import tqdm
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-from evaluate_letters import fmt, machine_info, markdown_table, source_fingerprint  # noqa: E402
+from torch_demoopt.baselines.cpmp import CPMPConfig, constrained_promp
+from torch_demoopt.baselines.stomp import StompConfig, stomp
+from torch_demoopt.costs.obstacle import ObstacleReward
+from torch_demoopt.demos import lasa_shapes, load_lasa
+from torch_demoopt.distributions.fit import fit_trajectory_gaussian
+from torch_demoopt.distributions.gaussian import TrajectoryGaussian
+from torch_demoopt.optim.optimize import OptimizerConfig, WindowConfig, optimize
+from torch_demoopt.promp.pipeline import trajectory_gaussian
+from torch_demoopt.scene import GridSDF, Sphere
 
-from torch_demoopt.baselines.cpmp import CPMPConfig, constrained_promp  # noqa: E402
-from torch_demoopt.baselines.stomp import StompConfig, stomp  # noqa: E402
-from torch_demoopt.costs.obstacle import ObstacleReward  # noqa: E402
-from torch_demoopt.demos import lasa_shapes, load_lasa  # noqa: E402
-from torch_demoopt.distributions.fit import fit_trajectory_gaussian  # noqa: E402
-from torch_demoopt.distributions.gaussian import TrajectoryGaussian  # noqa: E402
-from torch_demoopt.optim.optimize import OptimizerConfig, WindowConfig, optimize  # noqa: E402
-from torch_demoopt.promp.pipeline import trajectory_gaussian  # noqa: E402
-from torch_demoopt.scene import GridSDF, Sphere  # noqa: E402
+HERE = Path(__file__).resolve().parent
 
 T_POINTS = 41
 FRACTIONS = (0.2, 0.35, 0.5, 0.65, 0.8)

@@ -38,14 +38,10 @@ import math
 import os
 import pstats
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import torch
-from torch.overrides import TorchFunctionMode
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from evaluate_letters import (  # noqa: E402  (sibling script, shared scene + helpers)
     HERE,
     letter_scene,
@@ -53,16 +49,17 @@ from evaluate_letters import (  # noqa: E402  (sibling script, shared scene + he
     markdown_table,
     source_fingerprint,
 )
+from torch.overrides import TorchFunctionMode
 
-from torch_demoopt.costs.obstacle import ObstacleReward  # noqa: E402
-from torch_demoopt.distributions.fit import Regularization, fit_trajectory_gaussian  # noqa: E402
-from torch_demoopt.optim.optimize import (  # noqa: E402
+from torch_demoopt.costs.obstacle import ObstacleReward
+from torch_demoopt.distributions.fit import Regularization, fit_trajectory_gaussian
+from torch_demoopt.optim.optimize import (
     MergeConfig,
     OptimizerConfig,
     WindowConfig,
     optimize,
 )
-from torch_demoopt.scene import GridSDF, Sphere  # noqa: E402
+from torch_demoopt.scene import GridSDF, Sphere
 
 REPEATS = 3
 TARGETS = {"letter": 0.3, "3d": 0.1}  # seconds per run (issue 2)

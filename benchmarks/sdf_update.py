@@ -27,20 +27,17 @@ from __future__ import annotations
 
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import torch
+from evaluate_letters import machine_info, source_fingerprint
 from omegaconf import OmegaConf
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from evaluate_letters import machine_info, source_fingerprint  # noqa: E402
-
-from torch_demoopt.scene.depth_camera import DEFAULT_CAMERA, synthetic_scan  # noqa: E402
-from torch_demoopt.scene.point_cloud import point_cloud_sdf  # noqa: E402
-from torch_demoopt.scene.primitives import Box, Sphere, primitive_from_dict  # noqa: E402
-from torch_demoopt.scene.sdf_update import (  # noqa: E402
+from torch_demoopt.scene.depth_camera import DEFAULT_CAMERA, synthetic_scan
+from torch_demoopt.scene.point_cloud import point_cloud_sdf
+from torch_demoopt.scene.primitives import Box, Sphere, primitive_from_dict
+from torch_demoopt.scene.sdf_update import (
     BackgroundScanner,
     IncrementalPointCloudSDF,
     required_truncation,

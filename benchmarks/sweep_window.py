@@ -21,14 +21,10 @@ benchmarks/window_sweep.md, benchmarks/window_sweep.json, benchmarks/window_swee
 from __future__ import annotations
 
 import json
-import sys
 import time
 import traceback
-from pathlib import Path
 
 import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from evaluate_letters import (  # noqa: E402  (sibling script, shared scene + metrics)
     HERE,
     REFERENCE_S,
@@ -41,7 +37,7 @@ from evaluate_letters import (  # noqa: E402  (sibling script, shared scene + me
     source_fingerprint,
 )
 
-from torch_demoopt.optim.optimize import (  # noqa: E402
+from torch_demoopt.optim.optimize import (
     MergeConfig,
     OptimizerConfig,
     WindowConfig,

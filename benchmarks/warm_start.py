@@ -28,20 +28,17 @@ from __future__ import annotations
 
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import torch
+from evaluate_letters import machine_info, markdown_table, source_fingerprint
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from evaluate_letters import machine_info, markdown_table, source_fingerprint  # noqa: E402
-
-from torch_demoopt.config import register_configs  # noqa: E402
-from torch_demoopt.costs.obstacle import ObstacleReward, collision_free  # noqa: E402
-from torch_demoopt.optim.optimize import OptimizerConfig, WindowConfig, optimize  # noqa: E402
-from torch_demoopt.optim.warm_start import warm_start  # noqa: E402
-from torch_demoopt.scene import Scene  # noqa: E402
+from torch_demoopt.config import register_configs
+from torch_demoopt.costs.obstacle import ObstacleReward, collision_free
+from torch_demoopt.optim.optimize import OptimizerConfig, WindowConfig, optimize
+from torch_demoopt.optim.warm_start import warm_start
+from torch_demoopt.scene import Scene
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -98,11 +95,9 @@ SCENARIOS = [
 
 
 def compose(overrides: list[str], name: str = "config"):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
+    from torch_demoopt.pipeline import compose as compose_config
 
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        return hydra_compose(name, overrides=overrides)
+    return compose_config(*overrides, config_name=name)
 
 
 def problem():
@@ -211,8 +206,7 @@ def cold_final(rows, case) -> float:
 
 
 def online_demos(tmp: Path) -> list[dict]:
-    sys.path.insert(0, str(REPO / "experiments"))
-    from online import run  # noqa: PLC0415  (the entry point's run, in-process)
+    from torch_demoopt.pipeline import run_online
 
     out = []
     for name, overrides in SCENARIOS:
@@ -227,7 +221,7 @@ def online_demos(tmp: Path) -> list[dict]:
         )
         run_dir = tmp / name.replace(" ", "_")
         run_dir.mkdir(parents=True, exist_ok=True)
-        m = run(cfg, run_dir)
+        m = run_online(cfg, run_dir).metrics
         rows = json.loads((run_dir / "online.json").read_text())
         out.append({"scenario": name, "metrics": m, "rows": rows})
     return out

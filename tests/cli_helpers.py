@@ -1,6 +1,9 @@
-"""Running experiments/optimize.py in a subprocess, and composing its config in process,
-shared by the CLI tests."""
+"""Running experiments/optimize.py in a subprocess (`run_cli`) or its job in this process
+(`run_job`), and composing its config in process, shared by the CLI tests."""
 
+import contextlib
+import io
+import logging
 import os
 import subprocess
 import sys
@@ -59,3 +62,67 @@ def compose(overrides):
     register_configs()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
         return OmegaConf.to_object(hydra_compose("config", overrides=overrides))
+
+
+@contextlib.contextmanager
+def _chdir(path):
+    old = os.getcwd()
+    os.chdir(path or old)
+    try:
+        yield
+    finally:
+        os.chdir(old)
+
+
+def run_job(args, cwd=None, online=False):
+    """experiments/optimize.py's job (`torch_demoopt.run`) in this process, guarded as the
+    entry point guards it (`cli.run_guarded`: one ``error: ...`` line on stderr, exit code
+    2 or 3): a `subprocess.CompletedProcess` like `run_cli`'s, without the 3-4 s of a new
+    interpreter. stdout holds the log lines of the job (INFO and above).
+
+    Args:
+        args: overrides as for `run_cli`; ``hydra.run.dir=<dir>`` names the run directory
+            (default: ``<cwd>/run``). Other ``hydra.*`` overrides and ``-m`` need Hydra's
+            launcher: use `run_cli` for those.
+        cwd: the working directory of the job (default: unchanged).
+        online: experiments/online.py's job (`torch_demoopt.run_online`) instead.
+    """
+    from torch_demoopt.cli import run_guarded
+    from torch_demoopt.pipeline import compose, run, run_online
+
+    if online:
+        job, name, complete = run_online, "online", ("metrics.json",)
+    else:
+        job, name, complete = run, "config", ("result.pt", "metrics.json")
+
+    overrides, run_dir = [], None
+    for a in args:
+        if a.startswith("hydra.run.dir="):
+            run_dir = Path(a.split("=", 1)[1])
+        elif a.startswith(("hydra.", "-")):
+            raise ValueError(f"run_job cannot take {a!r}; use run_cli")
+        else:
+            overrides.append(a)
+    if run_dir is None:
+        run_dir = Path(cwd or ".") / "run"
+    out, err = io.StringIO(), io.StringIO()
+    handler = logging.StreamHandler(out)
+    handler.setFormatter(logging.Formatter("[%(name)s][%(levelname)s] - %(message)s"))
+    root = logging.getLogger()
+    level = root.level
+    root.addHandler(handler)
+    root.setLevel(logging.INFO)
+    code = 0
+    try:
+        with _chdir(cwd), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            run_guarded(
+                lambda: job(compose(*overrides, config_name=name), run_dir).metrics,
+                run_dir,
+                complete,
+            )
+    except SystemExit as e:
+        code = e.code
+    finally:
+        root.removeHandler(handler)
+        root.setLevel(level)
+    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())

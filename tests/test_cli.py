@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from cli_helpers import run_cli
+from cli_helpers import run_cli, run_job
 
 from torch_demoopt.io import load_result
 from torch_demoopt.metrics import METRIC_KEYS
@@ -63,7 +63,7 @@ def test_run_writes_loadable_result(good_run):
 
 def test_run_writes_metrics_figures_and_events(good_run):
     metrics = json.loads((good_run / "metrics.json").read_text(), parse_constant=_no_nan)
-    assert tuple(metrics) == METRIC_KEYS
+    assert tuple(metrics) == (*METRIC_KEYS, "units")
     for k, v in metrics.items():
         assert not (isinstance(v, float) and not math.isfinite(v)), k
     assert metrics["iterations"] == 3
@@ -141,7 +141,8 @@ def test_a_failing_sweep_job_ends_only_itself(tmp_path):
 )
 def test_bad_input_fails_clearly(tmp_path, override, expect, code):
     run_dir = tmp_path / "run"
-    proc = run_cli([*TINY, override, f"hydra.run.dir={run_dir}"], cwd=tmp_path)
+    runner = run_cli if code is None else run_job  # Hydra's own errors need the script
+    proc = runner([*TINY, override, f"hydra.run.dir={run_dir}"], cwd=tmp_path)
     assert proc.returncode != 0
     if code is not None:
         assert proc.returncode == code
@@ -273,7 +274,7 @@ def test_an_infeasible_run_says_what_to_change(tmp_path):
     says which settings give the optimiser more room (issue 14, part 5)."""
     run_dir = tmp_path / "run"
     args = [a for a in TINY if not a.startswith("optimizer.iterations")]
-    proc = run_cli(
+    proc = run_job(
         [
             *args,
             "scene.obstacles=[{kind: circle, center: [-15.7, 13.9], radius: 13}]",

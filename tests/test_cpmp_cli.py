@@ -11,7 +11,7 @@ import json
 
 import pytest
 import torch
-from cli_helpers import run_cli
+from cli_helpers import run_cli, run_job
 from torch.testing import assert_close
 
 from torch_demoopt.baselines.cpmp import CPMPConfig, constrained_promp, fit_demos_promp
@@ -200,7 +200,7 @@ def test_cli_method_cpmp_end_to_end(tmp_path):
     proc = run_cli([*TINY, f"hydra.run.dir={run_dir}"], cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    assert tuple(metrics) == METRIC_KEYS
+    assert tuple(metrics) == (*METRIC_KEYS, "units")
     raw = torch.load(run_dir / "result.pt", weights_only=True)
     assert raw["format"] == "torch_demoopt.result" and raw["merge"]["kind"] == "cpmp"
     assert raw["config"]["method"] == "cpmp" and raw["config"]["cpmp"]["n_basis"] == 6
@@ -235,7 +235,7 @@ def test_cli_method_cpmp_end_to_end(tmp_path):
 )
 def test_cli_refusals_are_one_line(tmp_path, args, words):
     run_dir = tmp_path / "run"
-    proc = run_cli([*TINY, *args, f"hydra.run.dir={run_dir}"], cwd=tmp_path)
+    proc = run_job([*TINY, *args, f"hydra.run.dir={run_dir}"], cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: ") and words in lines[0], lines

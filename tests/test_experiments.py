@@ -226,7 +226,9 @@ def test_preset_runs_end_to_end_on_a_tiny_setting(name, tmp_path):
         args.append(f"hydra.sweep.dir={out}")
     else:
         args.append(f"hydra.run.dir={out}")
-    proc = run_cli(args, cwd=tmp_path)
+    # a sweep needs Hydra's launcher (the script); one job runs in process, as the script's
+    runner = run_cli if sweep else cli_helpers.run_job
+    proc = runner(args, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
 
     stomp = _sets_method(name)

@@ -150,7 +150,7 @@ def test_variance_ratio_far_null_and_all_far():
     g = torch.Generator().manual_seed(0)
     m = compute_metrics(final, demos, wall_sdf, 1.0, 6, result, g, n_samples=50)
     assert m["variance_ratio_far"] is None  # |t - 2| > 12 never holds for T = 12
-    assert any("variance_ratio_far" in w for w in m["warnings"])
+    assert any("variance_ratio_far" in n for n in m["notes"]) and m["warnings"] == []
 
     def far_away(p):
         return p[..., 1] + 100.0
@@ -289,7 +289,7 @@ def test_variance_ratio_distant_null_with_a_warning_and_bad_positions():
         demo_positions=spread(demos.mean, 8.0),
     )
     assert m["variance_ratio_distant"] is None
-    (w,) = [w for w in m["warnings"] if "variance_ratio_distant" in w]
+    (w,) = [n for n in m["notes"] if "variance_ratio_distant" in n]
     assert "5.706" in w and "largest clearance is 5" in w
     assert m["variance_ratio_far"] is not None  # the other rule still has steps
     json.dumps(m, allow_nan=False)
@@ -379,5 +379,5 @@ def test_conditioned_jerk_ratio_is_null_for_short_trajectories():
 
     m = conditioned_metrics(p, p, goal, free, 0.1, 3, torch.Generator().manual_seed(0), 50)
     assert m["jerk_ratio"] is None
-    assert any("jerk_ratio" in w and "T=3" in w for w in m["warnings"])
+    assert any("jerk_ratio" in n and "T=3" in n for n in m["notes"]) and "warnings" not in m
     json.dumps(m, allow_nan=False)

@@ -85,7 +85,7 @@ def test_ee_variance_ratio_distant_against_the_same_samples(planar):
     assert 0 < int(distant.sum()) < T  # the obstacle sits on the arc: some steps are near
     ratio = ee.var(0) / task_demos.variance  # (T, 2)
     assert_close(m["ee_variance_ratio_distant"], float(ratio[distant].mean()), rtol=1e-9, atol=0)
-    assert not any("ee_variance_ratio_distant" in w for w in m["warnings"])
+    assert not any("ee_variance_ratio_distant" in n for n in m["warnings"] + m["notes"])
 
     # joint space: per joint, on the steps where every sphere of the arm at the demos' mean
     # configuration clears the obstacle by a quarter of the same extent
@@ -118,8 +118,8 @@ def test_ee_variance_ratio_distant_null_with_a_warning(planar):
     close = dataclasses.replace(prob, sdf=hugging)
     m = joint_metrics(close, final, result, task_demos, 2, torch.Generator().manual_seed(0), 50)
     assert m["ee_variance_ratio_distant"] is None and m["variance_ratio_distant"] is None
-    assert any(w.startswith("ee_variance_ratio_distant is null") for w in m["warnings"])
-    assert any(w.startswith("variance_ratio_distant is null: the arm") for w in m["warnings"])
+    assert any(n.startswith("ee_variance_ratio_distant is null") for n in m["notes"])
+    assert any(n.startswith("variance_ratio_distant is null: the arm") for n in m["notes"])
     json.dumps(m, allow_nan=False)
 
 
@@ -161,7 +161,7 @@ def test_joint_conditioned_reports_what_the_goal_search_found(planar):
     assert (plain["reachable"], plain["best_clearance"], plain["goal_ik_error"]) == (None,) * 3
     found = {"reachable": False, "best_clearance": -0.031, "goal_ik_error": 2e-9}
     m = joint_conditioned_metrics(prob, cond, None, goal, T, gen, 50, reach=found)
-    assert tuple(k for k in m if k != "warnings") == JOINT_CONDITIONED_KEYS
+    assert tuple(k for k in m if k not in ("warnings", "notes")) == JOINT_CONDITIONED_KEYS
     assert m["reachable"] is False and m["best_clearance"] == -0.031
     assert m["goal_ik_error"] == 2e-9
     json.dumps(m, allow_nan=False)

@@ -4,7 +4,7 @@ import json
 
 import pytest
 import torch
-from cli_helpers import REPO, TINY_PICK, run_cli
+from cli_helpers import REPO, TINY_PICK, run_cli, run_job
 
 from torch_demoopt.config.schema import OnlineConfig
 from torch_demoopt.distributions.fit import fit_trajectory_gaussian
@@ -101,7 +101,7 @@ def test_online_demo_through_the_depth_camera(tmp_path):
     """online.scene_source=point_cloud: scans, an incrementally updated grid field."""
     run_dir = tmp_path / "online"
     args = [*TINY_ONLINE, "online.scene_source=point_cloud", "scene.grid_resolution=32"]
-    proc = run_cli([*args, "logger.figures=false", f"hydra.run.dir={run_dir}"], script=ONLINE)
+    proc = run_job([*args, "logger.figures=false", f"hydra.run.dir={run_dir}"], online=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = json.loads((run_dir / "online.json").read_text())
     assert len(rows) == 3
@@ -123,7 +123,7 @@ def test_online_demo_through_the_depth_camera(tmp_path):
 )
 def test_online_demo_bad_input(tmp_path, override, word):
     run_dir = tmp_path / "online"
-    proc = run_cli([*TINY_ONLINE, override, f"hydra.run.dir={run_dir}"], script=ONLINE)
+    proc = run_job([*TINY_ONLINE, override, f"hydra.run.dir={run_dir}"], online=True)
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr + proc.stdout
     assert word in proc.stderr
@@ -139,7 +139,7 @@ def test_cli_warm_start_from_a_previous_run(tmp_path):
     assert stored["window_rewards"].dim() == 1 and stored["window_rewards"].numel() > 1
     assert bool((stored["window_rewards"] <= 0).all())  # penalties
     # same scene: nothing to re-optimise, the distribution comes back unchanged
-    proc = run_cli(
+    proc = run_job(
         [*TINY_PICK, *WARM, "logger.figures=false", f"init={a}/result.pt", f"hydra.run.dir={b}"]
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -150,7 +150,7 @@ def test_cli_warm_start_from_a_previous_run(tmp_path):
     assert torch.equal(ra["final"]["mean"], rb["final"]["mean"])
     # a moved obstacle: some windows re-optimised, not all
     moved = "scene.obstacles.1.center=[-0.035,0.30,0.15]"
-    proc = run_cli(
+    proc = run_job(
         [
             *TINY_PICK,
             *WARM,
@@ -164,7 +164,7 @@ def test_cli_warm_start_from_a_previous_run(tmp_path):
     mc = json.loads((c / "metrics.json").read_text())
     assert 0 < mc["warm_start"]["reoptimized"] < len(stored["window_rewards"])
     # the default (deformation) policy has no warm start: one line says what to use
-    proc = run_cli([*TINY_PICK, "logger.figures=false", f"init={a}/result.pt"], cwd=tmp_path)
+    proc = run_job([*TINY_PICK, "logger.figures=false", f"init={a}/result.pt"], cwd=tmp_path)
     assert proc.returncode == 2 and "optimizer.policy=gaussian" in proc.stderr
     assert "Traceback" not in proc.stderr + proc.stdout
 
@@ -178,11 +178,11 @@ def test_cli_warm_start_bad_init(tmp_path, kind):
         from cli_helpers import TINY_LETTER
 
         letter = tmp_path / "letter"
-        proc = run_cli([*TINY_LETTER, "logger.figures=false", f"hydra.run.dir={letter}"])
+        proc = run_job([*TINY_LETTER, "logger.figures=false", f"hydra.run.dir={letter}"])
         assert proc.returncode == 0, proc.stderr[-2000:]
         init, word = letter / "result.pt", "same task"
     run_dir = tmp_path / "run"
-    proc = run_cli(
+    proc = run_job(
         [*TINY_PICK, *WARM, "logger.figures=false", f"init={init}", f"hydra.run.dir={run_dir}"]
     )
     assert proc.returncode == 2, proc.stderr[-2000:]

@@ -50,7 +50,7 @@ def stomp_run(tmp_path_factory):
     conf = toy_conf()
     problem = build_letter_problem(conf)
     run_dir = tmp_path_factory.mktemp("stomp") / "run"
-    metrics = run_stomp(conf, problem, run_dir, {"seed": conf.seed, "method": "stomp"})
+    _, metrics, _ = run_stomp(conf, problem, run_dir, {"seed": conf.seed, "method": "stomp"})
     return conf, problem, run_dir, metrics
 
 
@@ -72,7 +72,7 @@ def test_files_and_result_layout(stomp_run):
     assert raw["extra"]["demonstrations"]["positions"].shape == (10, 15, 2)
     assert load_stomp_result(run_dir / "result.pt")["iterations"] == raw["iterations"]
     on_disk = json.loads((run_dir / "metrics.json").read_text())
-    assert on_disk == metrics and tuple(on_disk) == STOMP_METRIC_KEYS
+    assert on_disk == metrics and tuple(on_disk) == (*STOMP_METRIC_KEYS, "units")
 
 
 def test_same_seed_same_trajectory_as_the_library_call(stomp_run):
@@ -189,7 +189,7 @@ def test_cli_method_stomp_end_to_end(tmp_path):
     proc = run_cli([*TINY, f"hydra.run.dir={run_dir}"], cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    assert tuple(metrics) == STOMP_METRIC_KEYS
+    assert tuple(metrics) == (*STOMP_METRIC_KEYS, "units")
     assert metrics["method"] == "stomp" and metrics["iterations"] <= 4
     assert metrics["collision_free_rate"] in (0.0, 1.0)
     res = load_stomp_result(run_dir / "result.pt")

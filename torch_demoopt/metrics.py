@@ -26,7 +26,13 @@ eq. 3.2, S = window size in points):
 - ``optimize_seconds``, ``iterations``, ``converged``, ``status``, ``merge_repaired``:
   copied from the optimisation result.
 - ``warnings``: a list of strings; every value that would be NaN or inf is written as null
-  with an entry here, so the file never holds NaN.
+  with an entry here, so the file never holds NaN. Empty on a healthy run.
+- ``notes``: a list of strings saying why a value is null *by definition* (no time step is
+  far from the obstacles, so there is no far variance to compare; T < 4 has no jerk): not
+  a problem of the run, hence not a warning.
+- ``units`` (added by `torch_demoopt.run`, `metric_units`): key -> unit of its value
+  (``"fraction"``, ``"nats"``, ``"m"``/``"mm"``/the demos' unit, ``"rad"``, ``"s"``,
+  ``"ratio"``, ...); ``units["conditioned"]`` for the keys of each conditioned goal.
 
 `obstacle_cost` is the per-iteration ``cost/obstacle`` of TensorBoard: the seed's eq. 3.2
 cost sum_t max(eps - sdf(x_t), 0) [world units x steps], unscaled, averaged over samples.
@@ -131,6 +137,7 @@ __all__ = [
     "joint_conditioned_metrics",
     "joint_metrics",
     "mean_squared_jerk",
+    "metric_units",
     "obstacle_cost",
     "robot_obstacle_cost",
     "task_ik_metrics",
@@ -151,6 +158,7 @@ METRIC_KEYS = (
     "status",
     "merge_repaired",
     "warnings",
+    "notes",
 )
 
 CONDITIONED_KEYS = (
@@ -187,6 +195,7 @@ JOINT_METRIC_KEYS = (
     "status",
     "merge_repaired",
     "warnings",
+    "notes",
 )
 
 JOINT_CONDITIONED_KEYS = (
@@ -212,6 +221,80 @@ TASK_IK_KEYS = (
     "arm_safety_free_rate",
     "arm_mean_collision_free",
 )
+
+
+#: unit of each metric whose unit does not depend on the task ("world" and "joint" do:
+#: the demos' unit, e.g. m or mm, and rad; `metric_units`)
+_UNITS = {
+    "collision_free_rate": "fraction",
+    "safety_free_rate": "fraction",
+    "joint_limit_rate": "fraction",
+    "ee_collision_free_rate": "fraction",
+    "ee_safety_free_rate": "fraction",
+    "ik_reachable_rate": "fraction",
+    "arm_collision_free_rate": "fraction",
+    "arm_safety_free_rate": "fraction",
+    "arm_mean_collision_free": "fraction",
+    "kl_to_demos": "nats",
+    "kl_to_demos_initial": "nats",
+    "mean_max_deviation": "world",
+    "variance_ratio_far": "ratio",
+    "variance_ratio_distant": "ratio",
+    "jerk_ratio": "ratio",
+    "ee_mean_max_deviation": "world",
+    "ee_variance_ratio_far": "ratio",
+    "ee_variance_ratio_distant": "ratio",
+    "ee_jerk_ratio": "ratio",
+    "ee_end_error": "world",
+    "ee_start_error": "world",
+    "ee_goal_error": "world",
+    "goal_error": "world",
+    "end_std": "world",
+    "ik_max_error": "world",
+    "ik_mean_max_error": "world",
+    "best_clearance": "world",
+    "goal_ik_error": "world",
+    "optimize_seconds": "s",
+    "iterations": "count",
+    "converged": "bool",
+    "merge_repaired": "bool",
+    "reachable": "bool",
+    "refined": "bool",
+    "status": "converged | max_iterations | infeasible | time_budget",
+    "demo_log_likelihood": "nats",
+    "jerk": "world^2 per step^6",  # STOMP: mean squared third difference of its trajectory
+    "method": "text",
+    "warnings": "text",
+    "notes": "text",
+}
+
+
+def metric_units(metrics: dict, world_unit: str, joint: bool = False) -> dict:
+    """The ``units`` entry of metrics.json: key -> unit of its value.
+
+    Args:
+        metrics: the metrics (top level and ``conditioned``) as written.
+        world_unit: the task-space unit (the demos' ``units``: ``"m"``, ``"mm"``, ...).
+        joint: joint-space metrics, whose ``mean_max_deviation`` and conditioned
+            ``end_std`` are in rad (the ``ee_*`` keys stay in `world_unit`).
+    Returns:
+        {key: unit} for the top-level keys, and ``"conditioned"``: {key: unit} for the
+        keys of a conditioned goal; keys without a fixed unit are left out.
+    """
+
+    def unit(key: str) -> str | None:
+        u = _UNITS.get(key)
+        if u == "world":
+            return "rad" if joint and key in ("mean_max_deviation", "end_std") else world_unit
+        return None if u is None else u.replace("world", world_unit)
+
+    out = {k: unit(k) for k in metrics if unit(k) is not None}
+    cond = {}
+    for m in metrics.get("conditioned", {}).values():
+        cond.update({k: unit(k) for k in m if unit(k) is not None})
+    if cond:
+        out["conditioned"] = cond
+    return out
 
 
 def far_steps(near: Tensor, window_size: int) -> Tensor:
@@ -270,15 +353,15 @@ def _ratio_distant(
     clearance: Tensor,
     extent,
     name: str,
-    warns: list[str],
+    notes: list[str],
     what: str = "the demo mean",
 ):
     """Mean of var_q / var_d (T, D) over the steps whose clearance (T,) [units] exceeds
-    `DISTANT_FRACTION` x extent, or None with a warning naming `name`."""
+    `DISTANT_FRACTION` x extent, or None with a note naming `name`."""
     distant = clearance > DISTANT_FRACTION * extent  # (T,)
     if bool(distant.any()):
         return (var_q / var_d)[distant].mean()
-    warns.append(
+    notes.append(
         f"{name} is null: {what} is nowhere farther than {DISTANT_FRACTION} x the "
         f"demos' extent (= {float(DISTANT_FRACTION * extent):.4g}) from an obstacle (its "
         f"largest clearance is {float(clearance.amax()):.4g})"
@@ -390,6 +473,7 @@ def compute_metrics(
             )
         demo_positions = demo_positions.to(demos.mean)
     warns: list[str] = []
+    notes: list[str] = []
     out: dict = {}
     with torch.no_grad():
         x = final.sample(n_samples, generator)  # (n, T, D)
@@ -408,13 +492,13 @@ def compute_metrics(
             out["variance_ratio_far"] = ratio[far].mean()
         else:
             out["variance_ratio_far"] = None
-            warns.append(
+            notes.append(
                 f"variance_ratio_far is null: no time step is more than 2 x {window_size} "
                 "steps away from the steps where the demo mean is within safety_radius"
             )
         extent = demo_extent(demos.mean if demo_positions is None else demo_positions)
         out["variance_ratio_distant"] = _ratio_distant(
-            final.variance, demos.variance, sdf(demos.mean), extent, "variance_ratio_distant", warns
+            final.variance, demos.variance, sdf(demos.mean), extent, "variance_ratio_distant", notes
         )
 
         if final.T >= 4:
@@ -422,16 +506,16 @@ def compute_metrics(
             out["jerk_ratio"] = mean_squared_jerk(x) / mean_squared_jerk(y)
         else:
             out["jerk_ratio"] = None
-            warns.append(f"jerk_ratio is null: T={final.T} < 4 has no third difference")
+            notes.append(f"jerk_ratio is null: T={final.T} < 4 has no third difference")
 
     for key in METRIC_KEYS[: METRIC_KEYS.index("optimize_seconds")]:
         out[key] = finite_or_none(key, out[key], warns)
-    _optimisation_entries(out, result, warns)
+    _optimisation_entries(out, result, warns, notes)
     return {k: out[k] for k in METRIC_KEYS}
 
 
-def _optimisation_entries(out: dict, result, warns: list[str]) -> None:
-    """The entries copied from the optimisation result, and the warnings, into `out`."""
+def _optimisation_entries(out: dict, result, warns: list[str], notes: list[str]) -> None:
+    """The entries copied from the optimisation result, the warnings and notes, into `out`."""
     out["optimize_seconds"] = finite_or_none("optimize_seconds", result.seconds, warns)
     out["iterations"] = int(result.iterations)
     out["status"] = str(result.status)
@@ -439,6 +523,7 @@ def _optimisation_entries(out: dict, result, warns: list[str]) -> None:
     merge = result.merge  # a MergeInfo, or its dict in a loaded result
     out["merge_repaired"] = bool(merge["repaired"] if isinstance(merge, dict) else merge.repaired)
     out["warnings"] = warns
+    out["notes"] = notes
 
 
 def conditioned_metrics(
@@ -471,6 +556,7 @@ def conditioned_metrics(
     from torch_demoopt.promp.pipeline import trajectory_gaussian
 
     warns: list[str] = []
+    notes: list[str] = []
     with torch.no_grad():
         p = trajectory_gaussian(conditioned, T)
         x = p.sample(n_samples, generator)  # (n, T, D)
@@ -483,7 +569,7 @@ def conditioned_metrics(
             if T >= 4:
                 jerk = mean_squared_jerk(x) / mean_squared_jerk(ref.sample(n_samples, generator))
             else:
-                warns.append(f"jerk_ratio is null: T={T} < 4 has no third difference")
+                notes.append(f"jerk_ratio is null: T={T} < 4 has no third difference")
         out = {
             "collision_free_rate": collision_free(x, sdf, 0.0).double().mean(),
             "safety_free_rate": collision_free(x, sdf, float(safety_radius)).double().mean(),
@@ -492,7 +578,10 @@ def conditioned_metrics(
             "jerk_ratio": jerk,
             "end_std": var_g[0].sum().sqrt(),
         }
-    return _finite_section(out, CONDITIONED_KEYS, warns)
+    res = _finite_section(out, CONDITIONED_KEYS, warns)
+    if notes:
+        res["notes"] = notes
+    return res
 
 
 # ------------------------------------------------------------------------ robots
@@ -564,6 +653,7 @@ def joint_metrics(
     from torch_demoopt.robots.frames import end_effector_positions
 
     warns: list[str] = []
+    notes: list[str] = []
     out: dict = {}
     base, spheres = problem.base, problem.spheres
     sdf_base = base.sdf_in_base(problem.sdf)
@@ -588,7 +678,7 @@ def joint_metrics(
         near = _near_steps_arm(q_demo_mean, spheres, sdf_base, eps)
         out["variance_ratio_far"] = _ratio_far(q_dist.variance, d_joint.variance, near, window_size)
         if out["variance_ratio_far"] is None:
-            warns.append(
+            notes.append(
                 f"variance_ratio_far is null: no time step is more than 2 x {window_size} "
                 "steps away from the steps where the arm at the demos' mean is within "
                 "safety_radius"
@@ -601,7 +691,7 @@ def joint_metrics(
             arm_clearance,
             extent,
             "variance_ratio_distant",
-            warns,
+            notes,
             "the arm at the demos' mean configuration",
         )
         y = None
@@ -610,7 +700,7 @@ def joint_metrics(
             out["jerk_ratio"] = mean_squared_jerk(q) / mean_squared_jerk(y)
         else:
             out["jerk_ratio"] = None
-            warns.append(f"jerk_ratio is null: T={final.T} < 4 has no third difference")
+            notes.append(f"jerk_ratio is null: T={final.T} < 4 has no third difference")
 
         ee = base.to_world(end_effector_positions(problem.robot, q))  # (n, T, dim)
         sdf = problem.sdf
@@ -622,14 +712,14 @@ def joint_metrics(
         var_ee = ee.var(0, unbiased=True)  # (T, dim)
         out["ee_variance_ratio_far"] = _ratio_far(var_ee, task_demos.variance, near_x, window_size)
         if out["ee_variance_ratio_far"] is None:
-            warns.append("ee_variance_ratio_far is null: no time step is far from the obstacles")
+            notes.append("ee_variance_ratio_far is null: no time step is far from the obstacles")
         out["ee_variance_ratio_distant"] = _ratio_distant(
             var_ee,
             task_demos.variance,
             sdf(task_demos.mean),
             extent,
             "ee_variance_ratio_distant",
-            warns,
+            notes,
         )
         if final.T >= 4:
             yx = task_demos.sample(n_samples, generator)
@@ -641,7 +731,7 @@ def joint_metrics(
 
     for key in JOINT_METRIC_KEYS[: JOINT_METRIC_KEYS.index("optimize_seconds")]:
         out[key] = finite_or_none(key, out[key], warns)
-    _optimisation_entries(out, result, warns)
+    _optimisation_entries(out, result, warns, notes)
     return {k: out[k] for k in JOINT_METRIC_KEYS}
 
 
@@ -679,6 +769,7 @@ def joint_conditioned_metrics(
     from torch_demoopt.robots.frames import end_effector_positions
 
     warns: list[str] = []
+    notes: list[str] = []
     base, spheres = problem.base, problem.spheres
     sdf_base = base.sdf_in_base(problem.sdf)
     eps = float(problem.obstacle_reward.safety_radius)
@@ -700,7 +791,7 @@ def joint_conditioned_metrics(
                 y = clip_to_limits(ref.sample(n_samples, generator), lo, hi)
                 jerk = mean_squared_jerk(q) / mean_squared_jerk(y)
             else:
-                warns.append(f"jerk_ratio is null: T={T} < 4 has no third difference")
+                notes.append(f"jerk_ratio is null: T={T} < 4 has no third difference")
         out = {
             "collision_free_rate": robot_collision_free(q, spheres, sdf_base).double().mean(),
             "safety_free_rate": robot_collision_free(q, spheres, sdf_base, margin=eps)
@@ -723,6 +814,8 @@ def joint_conditioned_metrics(
     ordered = {k: res[k] for k in JOINT_CONDITIONED_KEYS}
     if warns:
         ordered["warnings"] = warns
+    if notes:
+        ordered["notes"] = notes
     return ordered
 
 

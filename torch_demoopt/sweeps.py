@@ -178,6 +178,7 @@ def collect_runs(sweep_dir: str | os.PathLike) -> list[dict]:
         if not isinstance(metrics, dict):
             incomplete.append(f"{name} ({METRICS} is not a JSON object)")
             continue
+        metrics.pop("units", None)  # the metrics' units, not values (metrics.json "units")
         raw.append((name, _parse_overrides(job / OVERRIDES), _flatten(metrics)))
 
     if incomplete:

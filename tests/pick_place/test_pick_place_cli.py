@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from cli_helpers import run_cli
+from cli_helpers import run_cli, run_job
 
 from torch_demoopt.metrics import CONDITIONED_KEYS, METRIC_KEYS
 from torch_demoopt.promp import ProMP
@@ -36,7 +36,7 @@ def default_run(tmp_path_factory):
 
 def test_metrics_hold_the_conditioned_boxes(default_run):
     m = json.loads((default_run / "metrics.json").read_text(), parse_constant=no_nan)
-    assert tuple(m) == (*METRIC_KEYS, "conditioned")
+    assert tuple(m) == (*METRIC_KEYS, "conditioned", "units")
     assert list(m["conditioned"]) == ["box_2", "box_4"]
     for box in m["conditioned"].values():
         assert tuple(box) == CONDITIONED_KEYS
@@ -94,7 +94,7 @@ def test_scene_from_a_point_cloud_runs_end_to_end(tmp_path):
 )
 def test_bad_pick_place_input_fails_before_optimising(tmp_path, override, expect):
     run_dir = tmp_path / "run"
-    proc = run_cli([*TINY, override, f"hydra.run.dir={run_dir}"], tmp_path)
+    proc = run_job([*TINY, override, f"hydra.run.dir={run_dir}"], tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip().splitlines()[-1].startswith("error: ")
     assert expect in proc.stderr and "Traceback" not in proc.stderr

@@ -61,7 +61,7 @@ from torch_demoopt.baselines.stomp import StompConfig, StompResult, stomp
 from torch_demoopt.costs.obstacle import collision_free
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.io import atomic_path, to_plain, write_json
-from torch_demoopt.metrics import finite_or_none, mean_squared_jerk
+from torch_demoopt.metrics import finite_or_none, mean_squared_jerk, metric_units
 
 __all__ = [
     "STOMP_FORMAT",
@@ -265,7 +265,9 @@ def load_stomp_result(path: str | os.PathLike, map_location="cpu") -> dict:
 
 
 # ------------------------------------------------------------------------------------ job
-def run_stomp(conf, problem, run_dir: str | os.PathLike, config_dict: Mapping) -> dict:
+def run_stomp(
+    conf, problem, run_dir: str | os.PathLike | None, config_dict: Mapping
+) -> tuple[StompResult, dict, dict]:
     """Run STOMP on a task's problem and write the run directory (module docstring).
 
     Args:
@@ -275,16 +277,16 @@ def run_stomp(conf, problem, run_dir: str | os.PathLike, config_dict: Mapping) -
         problem: a task's problem (`LetterProblem`, `PickPlaceProblem`): demos, demo_dist
             (d, mean (T, D)), scene, reward_fn ((N, T, D) -> (N, T)), sdf. A ProMP stage
             (goals) is not run: STOMP gives one trajectory.
-        run_dir: the job's output directory.
+        run_dir: the job's output directory, or None to write nothing.
         config_dict: the resolved config as plain containers (stored in result.pt, hparams).
     Returns:
-        the metrics (as written to metrics.json).
+        (the `StompResult`, the metrics as written to metrics.json, name -> figure).
     Raises:
         UserInputError: bad stomp parameters (named ``stomp.<key>``) or problem.
     """
     from torch_demoopt.tracking import TensorBoardLogger
 
-    run_dir = Path(run_dir)
+    run_dir = None if run_dir is None else Path(run_dir)
     cfg = stomp_config(getattr(conf, "stomp", None))
     d = problem.demo_dist
     device = d.mean.device
@@ -312,14 +314,19 @@ def run_stomp(conf, problem, run_dir: str | os.PathLike, config_dict: Mapping) -
         )
         for w in metrics["warnings"]:
             log.warning(w)
+        metrics["units"] = metric_units(metrics, problem.demos.units)
 
+        figs = {}
         if conf.logger.figures:
-            from torch_demoopt.viz import render_figures, save_images
-
             figs = {
                 "trajectory": plot_stomp_trajectory(problem.demos, result, problem.scene),
                 "curves": plot_stomp_curves(result.history),
             }
+        if run_dir is None:
+            return result, metrics, figs
+        if figs:
+            from torch_demoopt.viz import render_figures, save_images
+
             images = render_figures(figs)
             for name, rgba in images.items():
                 tb.log_image(f"figures/{name}", rgba)
@@ -368,4 +375,4 @@ def run_stomp(conf, problem, run_dir: str | os.PathLike, config_dict: Mapping) -
         ),
         run_dir,
     )
-    return metrics
+    return result, metrics, figs

@@ -50,13 +50,13 @@ class TensorBoardLogger:
     """Small wrapper around `torch.utils.tensorboard.SummaryWriter`.
 
     Args:
-        log_dir: directory of the events files (the run directory).
+        log_dir: directory of the events files (the run directory); None: no logging.
         enabled: False makes every method a no-op.
     """
 
-    def __init__(self, log_dir: str | os.PathLike, enabled: bool = True):
-        self.log_dir = Path(log_dir)
-        self.enabled = bool(enabled)
+    def __init__(self, log_dir: str | os.PathLike | None, enabled: bool = True):
+        self.log_dir = None if log_dir is None else Path(log_dir)
+        self.enabled = bool(enabled) and log_dir is not None
         self._writer = None
 
     @property
