@@ -268,3 +268,69 @@ def test_make_figures_samples_figure_shows_the_demos_and_the_comparison():
     # old call: default samples of d, as many as the samples of q
     fig = make_figures(demos, result, None, samples)["samples"]
     assert "7 samples of d" in fig.axes[0].get_title()
+
+
+# ------------------------------------------------- figures a roboticist reads at a glance
+def _pick_scene():
+    table = {"kind": "box", "center": [0.0, 0.25, -0.02], "size": [0.9, 0.8, 0.04]}
+    block = {"kind": "box", "center": [0.0, 0.25, 0.15], "size": [0.1, 0.1, 0.3]}
+    return Scene.from_config([table, block], dim=3, safety_radius=0.05)
+
+
+def test_top_view_leaves_out_the_table_under_every_path():
+    """The x-y view of a pick-and-place motion draws the block it passes around, not the
+    table top it passes over (which would sit under every line)."""
+    scene = _pick_scene()
+    t = torch.linspace(0, 1, T, dtype=torch.float64)
+    path = torch.stack([0.2 * t, 0.5 * t, 0.1 + 0.3 * torch.sin(torch.pi * t)], -1)  # (T, 3)
+    fig = Figure()
+    ax = fig.subplots()
+    from torch_demoopt.viz import draw_obstacles
+
+    assert draw_obstacles(ax, scene, z_range=(0.1, 0.4)) == [0]  # the table, index 0
+    assert len([p for p in ax.patches if p.get_label() == "obstacle"]) == 1
+    low = draw_obstacles(fig.subplots(), scene, z_range=(0.02, 0.4))  # within its margin
+    assert low == []
+    demos = Demonstrations(path[None].repeat(3, 1, 1), units="m")
+    fig = plot_samples(path[None], scene, demos=demos.positions, units="m")
+    ax = fig.axes[-1]
+    assert ax.get_xlabel() == "x [m]" and ax.get_ylabel() == "y [m]"
+    assert any("table top" in t.get_text() for a in fig.axes for t in a.texts)
+
+
+def test_views_name_what_is_drawn_with_units_and_a_3d_panel():
+    from torch_demoopt.viz.figures import plot_views
+
+    sdf = _pick_scene().grid_sdf(
+        torch.tensor([-0.5, -0.2, -0.1]), torch.tensor([0.5, 0.7, 0.6]), 24
+    )
+    x = torch.rand(5, T, 3, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    fig = plot_views({"ProMP conditioned on box 4": x}, sdf, x[:2], {"box_4": x[0, -1]}, x[0], "m")
+    front, top, view = fig.axes
+    assert (front.get_xlabel(), front.get_ylabel()) == ("x [m]", "z [m]")
+    assert view.name == "3d" and view.get_zlabel() == "z [m]"
+    labels = [t.get_text() for t in top.get_legend().get_texts()]
+    assert "ProMP conditioned on box 4 (5 samples)" in labels
+    assert any(t.get_text() == "box 4" for t in top.texts)  # the goal is named
+    assert "ProMP conditioned on box 4" in fig.get_suptitle()
+
+
+def test_curves_name_the_tags_and_draw_the_results_kl():
+    _, result = problem(2)
+    fig = plot_curves(result.history, final_kl=0.75, units="mm")
+    reward, kl, cost = fig.axes
+    assert reward.get_ylabel() == "mean reward of the rollouts"
+    assert kl.get_ylabel() == "KL(q_i ‖ d) [nats]" and cost.get_ylabel().endswith("[mm × steps]")
+    (line,) = [ln for ln in kl.get_lines() if "kl_to_demos" in ln.get_label()]
+    assert float(line.get_ydata()[0]) == 0.75
+    assert fig.get_suptitle()
+
+
+def test_dofs_draw_the_demo_mean_on_top_of_the_initial_policy():
+    """The initial policy starts at the demos' mean: its mean line would hide the demos'."""
+    _, result = problem(2)
+    fig = plot_dofs(result.final, result.demos, result.initial, ["x", "y"], "mm")
+    labels = [ln.get_label() for ln in fig.axes[0].get_lines()]
+    assert "demos mean" in labels and "initial (mean = demos') mean" not in labels
+    demo_line = next(ln for ln in fig.axes[0].get_lines() if ln.get_label() == "demos mean")
+    assert demo_line.get_zorder() >= max(ln.get_zorder() for ln in fig.axes[0].get_lines())

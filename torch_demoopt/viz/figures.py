@@ -84,20 +84,40 @@ def _is_plane(D: int) -> bool:  # noqa: N803
     return D in (2, 3)
 
 
-def draw_obstacles(ax, scene, safety_radius: float | None = None) -> None:
+def _spans_heights(ob, z_range, eps: float) -> bool:
+    """Whether a 3-D obstacle (with its safety margin) reaches into the heights z_range
+    (lo, hi) of the drawn paths; True for 2-D obstacles or without z_range."""
+    if z_range is None or len(ob.center) < 3:
+        return True
+    half = ob.radius if hasattr(ob, "radius") else ob.size[2] / 2
+    return ob.center[2] + half + eps >= z_range[0] and ob.center[2] - half - eps <= z_range[1]
+
+
+def draw_obstacles(ax, scene, safety_radius: float | None = None, z_range=None) -> list[int]:
     """Draw the scene's obstacles (projected on the first two axes) and their safety margin.
 
     Args:
         ax: matplotlib Axes in world coordinates (x, y).
         scene: `torch_demoopt.scene.Scene` (or None: nothing drawn).
         safety_radius: eps [world units]; default the scene's; the margin is dashed.
+        z_range: for a 3-D scene seen from above, the (lo, hi) heights of the drawn paths:
+            an obstacle whose margin lies wholly below or above them (the table top under a
+            pick-and-place motion) is not drawn, so that the top view shows what the paths
+            pass around, not what they pass over.
+    Returns:
+        the indices of the obstacles left out.
     """
     if scene is None:
-        return
+        return []
     eps = scene.safety_radius if safety_radius is None else safety_radius
+    drawn, skipped = 0, []
     for i, ob in enumerate(scene.obstacles):
-        label = "obstacle" if i == 0 else None
-        mlabel = "safety margin" if i == 0 else None
+        if not _spans_heights(ob, z_range, eps):
+            skipped.append(i)
+            continue
+        label = "obstacle" if drawn == 0 else None
+        mlabel = "safety margin" if drawn == 0 else None
+        drawn += 1
         cx, cy = ob.center[0], ob.center[1]
         if hasattr(ob, "radius"):
             ax.add_patch(Circle((cx, cy), ob.radius, color="0.3", alpha=0.6, label=label))
@@ -120,6 +140,7 @@ def draw_obstacles(ax, scene, safety_radius: float | None = None) -> None:
                     label=mlabel,
                 )
             )
+    return skipped
 
 
 def _dof_labels(D: int, dof_names, units: str) -> list[str]:  # noqa: N803
@@ -161,12 +182,22 @@ def plot_demos(demos, scene=None) -> Figure:
 
 
 def _band(
-    ax, g: TrajectoryGaussian, d: int, label: str, color, ls="-", alpha=0.2, fill: bool = True
+    ax,
+    g: TrajectoryGaussian,
+    d: int,
+    label: str,
+    color,
+    ls="-",
+    alpha=0.2,
+    fill: bool = True,
+    mean_line: bool = True,
+    lw: float = 1.5,
 ) -> None:
     mean = _np(g.mean[:, d])
     std = _np(g.variance[:, d].clamp_min(0).sqrt())
     t = range(len(mean))
-    ax.plot(t, mean, ls=ls, color=color, label=f"{label} mean")
+    if mean_line:
+        ax.plot(t, mean, ls=ls, color=color, lw=lw, label=f"{label} mean", zorder=3)
     if fill:
         ax.fill_between(
             t, mean - 2 * std, mean + 2 * std, color=color, alpha=alpha, lw=0, label=f"{label} ±2σ"
@@ -192,15 +223,20 @@ def plot_dofs(
     D = final.D  # noqa: N806
     labels = _dof_labels(D, dof_names, units)
     fig, axes = _figure(D, 1, size=(7.0, 2.4 * D))
+    same_mean = initial is not None and bool(
+        torch.allclose(initial.mean, demos.mean, rtol=0, atol=1e-12 * float(demos.mean.abs().max()))
+    )
     for d in range(D):
         ax = axes[d, 0]
-        _band(ax, demos, d, "demos", "0.4", alpha=0.25)
-        if initial is not None:
-            _band(ax, initial, d, "initial", "tab:orange", ls="--", fill=False)
+        if initial is not None:  # the optimiser's start: d's mean, an uncorrelated covariance
+            label = "initial (mean = demos')" if same_mean else "initial"
+            _band(ax, initial, d, label, "tab:orange", ls="--", fill=False, mean_line=not same_mean)
         _band(ax, final, d, "optimised", "tab:blue", alpha=0.25)
+        _band(ax, demos, d, "demos", "k", alpha=0.15, lw=1.2)  # on top: the reference
         ax.set_ylabel(labels[d])
     axes[-1, 0].set_xlabel("time step")
     axes[0, 0].legend(fontsize="x-small", ncol=3)
+    fig.suptitle("mean ± 2σ per DoF: demonstrations, the optimiser's start and its result")
     return fig
 
 
@@ -291,6 +327,10 @@ def plot_samples(
     beside = reference is not None
     names = dof_names if dof_names else (("x", "y", "z")[:D] if _is_plane(D) else None)
     labels = _dof_labels(D, names, units)
+    z_range, skipped = None, []
+    if D == 3:  # the heights of everything drawn from above
+        zs = [x[..., 2]] + [_np(r)[..., 2] for r in (demos, demo_samples) if r is not None]
+        z_range = (min(float(z.min()) for z in zs), max(float(z.max()) for z in zs))
     if _is_plane(D):
         if beside:
             fig, axes = _figure(1, 2, size=(10.0, 5.2), sharex=True, sharey=True)
@@ -316,7 +356,7 @@ def plot_samples(
             if a is ax and mean is not None:
                 m = _np(mean)
                 ax.plot(m[:, 0], m[:, 1], color="navy", lw=2.0, label="optimised mean")
-            draw_obstacles(a, scene)
+            skipped = draw_obstacles(a, scene, z_range=z_range)
             a.set_xlabel(labels[0])
             a.set_ylabel(labels[1])
             a.legend(fontsize="x-small")
@@ -332,9 +372,18 @@ def plot_samples(
                 if ref_hit is not None:
                     nd += f" ({int(ref_hit.sum())} touching)"
                 k = f"{k} + {nd}" if k else nd
-            ref_ax.set_title(f"demos: {k}", fontsize="medium")
+            ref_ax.set_title(k, fontsize="medium")
             touching = "" if hit is None else f" ({int(hit.sum())} touching)"
             ax.set_title(f"optimised: {n} samples of q{touching}", fontsize="medium")
+        if skipped:
+            (ref_ax or ax).annotate(
+                f"seen from above; not drawn: {len(skipped)} obstacle(s) wholly below or "
+                "above every path (e.g. the table top)",
+                (0.01, 0.01),
+                xycoords="figure fraction",
+                fontsize="x-small",
+                color="0.35",
+            )
     else:
         fig, axes = _figure(D, 1, size=(6.0, 2.0 * D))
         for d in range(D):
@@ -351,7 +400,7 @@ def plot_samples(
             if units or dof_names:
                 axes[d, 0].set_ylabel(labels[d])
         axes[-1, 0].set_xlabel("time step")
-    title = f"{n} samples" + (" of q" if beside else "")
+    title = f"{n} samples" + (" of the optimised distribution q" if beside else "")
     if hit is not None:
         title += f", {int(hit.sum())} touching an obstacle (red)"
     if beside and not _is_plane(D):
@@ -365,21 +414,50 @@ def plot_samples(
     return fig
 
 
-def plot_curves(history: Mapping[str, Tensor]) -> Figure:
+#: readable axis labels of the TensorBoard tags `plot_curves` draws
+CURVE_LABELS = {
+    "reward/mean": "mean reward of the rollouts",
+    "kl/demos": "KL(q_i ‖ d) [nats]",
+    "cost/obstacle": "obstacle cost (eq. 3.2)",
+}
+
+
+def plot_curves(
+    history: Mapping[str, Tensor], final_kl: float | None = None, units: str = ""
+) -> Figure:
     """Per-iteration curves: reward/mean, kl/demos (and cost/obstacle if present).
 
     Args:
         history: tag -> (iterations,) values, as in `OptimizationResult.history`.
+        final_kl: KL(q || d) of the result [nats] (metrics.json ``kl_to_demos``), drawn as a
+            line beside the iterates' KL: the result is the average of the last iterates
+            (or, with windows, their merge), so its KL differs from the last iterate's.
+        units: the positions' unit, for the obstacle cost [units x steps].
     """
     tags = [t for t in ("reward/mean", "kl/demos", "cost/obstacle") if t in history]
     fig, axes = _figure(max(len(tags), 1), 1, size=(6.0, 2.2 * max(len(tags), 1)))
     for ax, tag in zip(axes[:, 0], tags, strict=False):
         v = _np(torch.as_tensor(history[tag]).reshape(-1))
-        ax.plot(range(1, len(v) + 1), v, marker="." if len(v) < 30 else None)
+        ax.plot(
+            range(1, len(v) + 1), v, marker="." if len(v) < 30 else None, label=f"iterate ({tag})"
+        )
         if tag == "kl/demos" and len(v) and v.min() > 0:
             ax.set_yscale("log")  # it falls by orders of magnitude from the start
-        ax.set_ylabel(tag)
+        if tag == "kl/demos" and final_kl is not None:
+            ax.axhline(
+                final_kl,
+                color="tab:green",
+                ls="--",
+                lw=1.2,
+                label=f"result: {final_kl:.4g} (metrics.json kl_to_demos)",
+            )
+        label = CURVE_LABELS.get(tag, tag)
+        if tag == "cost/obstacle" and units:
+            label += f" [{units} × steps]"
+        ax.set_ylabel(label, fontsize="small")
+        ax.legend(fontsize="x-small")
     axes[-1, 0].set_xlabel("iteration")
+    fig.suptitle("the optimisation, per iteration (TensorBoard tag in the legend)")
     return fig
 
 
@@ -426,8 +504,17 @@ def make_figures(
             units=demos.units,
             dof_names=demos.dof_names,
         ),
-        "curves": plot_curves(result.history),
+        "curves": plot_curves(result.history, _final_kl(result), demos.units),
     }
+
+
+def _final_kl(result) -> float | None:
+    """KL(final || demos) of a result [nats], as metrics.json's kl_to_demos, or None."""
+    try:
+        with torch.no_grad():
+            return float(result.final.kl(result.demos))
+    except (RuntimeError, ValueError):  # a covariance that is not positive definite
+        return None
 
 
 def make_joint_figures(
@@ -461,14 +548,14 @@ def make_joint_figures(
     dim = ee.shape[-1]
     if dim == 3:
         paths = plot_views(
-            {"end effector (samples)": ee},
+            {"end effector of the optimised distribution": ee},
             task_problem.sdf,
             demos.positions,
-            None if goals is None else {f"goal {i + 1}": g for i, g in enumerate(goals)},
+            None if goals is None else {f"box {i + 1}": g for i, g in enumerate(goals)},
             ee_mean,
-        )
-        paths.suptitle(
-            f"{ee.shape[0]} end-effector paths, {int(hit.sum())} with the arm touching an obstacle"
+            demos.units,
+            title=f"{ee.shape[0]} end-effector paths of the optimised joint-space distribution, "
+            f"{int(hit.sum())} with the arm touching an obstacle",
         )
     else:
         paths = plot_samples(ee, task_problem.scene, ee_mean, None, demos.positions.mean(0), hit)
@@ -482,7 +569,7 @@ def make_joint_figures(
             joint(result.final), joint(result.demos), joint(result.initial), names, "rad"
         ),
         "ee_paths": paths,
-        "curves": plot_curves(result.history),
+        "curves": plot_curves(result.history, _final_kl(result), demos.units),
     }
 
 
@@ -511,12 +598,16 @@ def plot_promp_dofs(
         _band(ax, demos, d, "demos", "tab:red", alpha=0.2)
         _band(ax, optimised, d, "optimised", "tab:green", alpha=0.25)
         for i, (name, g) in enumerate(conditioned.items()):
-            _band(ax, g, d, f"conditioned {name}", _BLUES[i % len(_BLUES)], alpha=0.3)
+            _band(ax, g, d, _conditioned_name(name), _BLUES[i % len(_BLUES)], alpha=0.3)
             if goals is not None and name in goals:
                 ax.plot([g.T - 1], [float(goals[name][d])], "kx", ms=8)
         ax.set_ylabel(labels[d])
     axes[-1, 0].set_xlabel("time step")
     axes[0, 0].legend(fontsize="x-small", ncol=2)
+    fig.suptitle(
+        "ProMPs, mean ± 2σ per DoF: of the demonstrations, of the optimised "
+        "distribution, conditioned on the goals (x)"
+    )
     return fig
 
 
@@ -530,27 +621,75 @@ def _occupancy(sdf) -> tuple:
     return occ, axes
 
 
+def _voxels(ax, occ, axes_xyz, floor: float | None = None, cells: int = 24) -> None:
+    """The occupied cells of a (Z, Y, X) occupancy grid on a 3-D Axes, at most `cells` per
+    axis (a cell is drawn when any grid vertex in it is occupied). Cells wholly at or below
+    `floor` (the table top) are drawn as one flat outline at that height instead, so that
+    the paths above it stay visible."""
+    import numpy as np
+
+    xs, ys, zs = axes_xyz
+    if floor is not None:
+        low = zs <= floor + 1e-9  # (Z,) the grid's heights at or below the table top
+        base = occ[low].any(axis=0)  # (Y, X)
+        occ = occ & ~low[:, None, None]
+        if base.any():
+            iy, ix = np.nonzero(base)
+            x0, x1, y0, y1 = xs[ix.min()], xs[ix.max()], ys[iy.min()], ys[iy.max()]
+            ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], [floor] * 5, color="0.4", lw=1)
+    steps = [max(1, -(-n // cells)) for n in occ.shape]  # ceil: (Z, Y, X)
+    nz, ny, nx = (-(-n // k) for n, k in zip(occ.shape, steps, strict=True))
+    pad = np.zeros((nz * steps[0], ny * steps[1], nx * steps[2]), dtype=bool)
+    pad[: occ.shape[0], : occ.shape[1], : occ.shape[2]] = occ
+    coarse = pad.reshape(nz, steps[0], ny, steps[1], nx, steps[2]).any(axis=(1, 3, 5))
+
+    def edges(v, k, n):
+        return v[np.minimum(np.arange(n + 1) * k, len(v) - 1)]
+
+    ex, ey, ez = edges(xs, steps[2], nx), edges(ys, steps[1], ny), edges(zs, steps[0], nz)
+    gx, gy, gz = np.meshgrid(ex, ey, ez, indexing="ij")
+    ax.voxels(
+        gx,
+        gy,
+        gz,
+        coarse.transpose(2, 1, 0),
+        facecolor="0.6",
+        edgecolor="0.45",
+        alpha=0.25,
+        linewidth=0.2,
+    )
+
+
 def plot_views(
     samples: Mapping[str, Tensor],
     sdf=None,
     demos: Tensor | None = None,
     goals: Mapping[str, Tensor] | None = None,
     mean: Tensor | None = None,
+    units: str = "",
+    title: str | None = None,
 ) -> Figure:
-    """Front (x-z) and top (x-y) views of 3-D trajectories with the obstacles.
+    """Front (x-z), top (x-y) and 3-D views of 3-D trajectories with the obstacles.
 
     Args:
-        samples: name -> (n, T, 3) trajectories [world units], one colour per entry.
+        samples: name -> (n, T, 3) trajectories [world units], one colour per entry (the
+            name is its legend entry, e.g. "ProMP conditioned on box 4").
         sdf: optional 3-D `GridSDF`; its occupied vertices (sdf <= 0) are drawn: front view
-            as the silhouette along y, top view shaded by the height of the highest one.
+            as the silhouette along y, top view shaded by the height of the highest one (the
+            lowest surface, the table top, is left white), 3-D view as cells.
         demos: optional (K, T, 3) demonstrations, thin red lines.
-        goals: optional name -> (3,) goal, drawn as crosses.
+        goals: optional name -> (3,) goal, drawn as crosses with their names.
         mean: optional (T, 3) optimised mean, green.
+        units: unit of the positions, in the axis labels.
+        title: the figure's title (default: what is drawn).
     """
     import numpy as np
 
-    fig, axes = _figure(1, 2, size=(11.0, 4.6))
-    front, top = axes[0, 0], axes[0, 1]
+    fig = Figure(figsize=(16.0, 4.9), layout="constrained")
+    FigureCanvasAgg(fig)
+    front = fig.add_subplot(1, 3, 1)
+    top = fig.add_subplot(1, 3, 2)
+    view = fig.add_subplot(1, 3, 3, projection="3d")
     if sdf is not None and getattr(sdf, "dim", 0) == 3:
         occ, (xs, ys, zs) = _occupancy(sdf)
         sil = occ.any(axis=1)  # (Z, X)
@@ -579,35 +718,50 @@ def plot_views(
             aspect="auto",
             interpolation="nearest",
         )
+        _voxels(view, occ, (xs, ys, zs), floor=lo)
+
+    def lines(x, color, lw, alpha, label):
+        for j in range(x.shape[0]):
+            lab = label if j == 0 else None
+            front.plot(x[j, :, 0], x[j, :, 2], color=color, lw=lw, alpha=alpha, label=lab)
+            top.plot(x[j, :, 0], x[j, :, 1], color=color, lw=lw, alpha=alpha, label=lab)
+            view.plot(x[j, :, 0], x[j, :, 1], x[j, :, 2], color=color, lw=lw, alpha=alpha)
+
     if demos is not None:
-        x = _np(demos)
-        for k in range(x.shape[0]):
-            lab = "demos" if k == 0 else None
-            front.plot(x[k, :, 0], x[k, :, 2], color="tab:red", lw=0.8, alpha=0.8, label=lab)
-            top.plot(x[k, :, 0], x[k, :, 1], color="tab:red", lw=0.8, alpha=0.8, label=lab)
+        lines(_np(demos), "tab:red", 0.8, 0.8, "demonstrations")
     for i, (name, xs_) in enumerate(samples.items()):
         x = _np(xs_)
-        color = _BLUES[i % len(_BLUES)]
-        for j in range(x.shape[0]):
-            lab = name if j == 0 else None
-            front.plot(x[j, :, 0], x[j, :, 2], color=color, lw=0.6, alpha=0.25, label=lab)
-            top.plot(x[j, :, 0], x[j, :, 1], color=color, lw=0.6, alpha=0.25, label=lab)
+        lines(x, _BLUES[i % len(_BLUES)], 0.6, 0.25, f"{name} ({x.shape[0]} samples)")
     if mean is not None:
-        m = _np(mean)
-        front.plot(m[:, 0], m[:, 2], color="tab:green", lw=2.0, label="optimised mean")
-        top.plot(m[:, 0], m[:, 1], color="tab:green", lw=2.0, label="optimised mean")
+        lines(_np(mean)[None], "tab:green", 2.0, 1.0, "optimised mean")
     if goals is not None:
-        for g in goals.values():
+        for name, g in goals.items():
             gv = _np(torch.as_tensor(g))
-            front.plot(gv[0], gv[2], "kx", ms=8)
-            top.plot(gv[0], gv[1], "kx", ms=8)
-    front.set_xlabel("x")
-    front.set_ylabel("z")
-    front.set_title("front view (x-z)")
-    top.set_xlabel("x")
-    top.set_ylabel("y")
-    top.set_title("top view (x-y)")
+            label = name.replace("_", " ")
+            for ax, (a, b) in ((front, (0, 2)), (top, (0, 1))):
+                ax.plot(gv[a], gv[b], "kx", ms=8)
+                ax.annotate(
+                    label,
+                    (gv[a], gv[b]),
+                    xytext=(4, 4),
+                    textcoords="offset points",
+                    fontsize="x-small",
+                )
+            view.scatter([gv[0]], [gv[1]], [gv[2]], marker="x", color="k", s=40)
+    u = f" [{units}]" if units else ""
+    front.set(xlabel=f"x{u}", ylabel=f"z{u}", title="front view (x-z)")
+    top.set(xlabel=f"x{u}", ylabel=f"y{u}", title="top view (x-y), grey: height of the obstacles")
+    view.set(xlabel=f"x{u}", ylabel=f"y{u}", zlabel=f"z{u}", title="3-D view")
+    try:
+        view.set_aspect("equal")
+    except (NotImplementedError, ValueError):  # older matplotlib
+        pass
+    view.view_init(elev=28, azim=-60)
     top.legend(fontsize="x-small", loc="upper right")
+    if title is None:
+        what = ", ".join(samples) or "paths"
+        title = f"{what}: demonstrations red, optimised mean green, goals x"
+    fig.suptitle(title)
     return fig
 
 
@@ -633,7 +787,7 @@ def make_promp_figures(
 
     opt = trajectory_gaussian(stage.optimised, T)
     cond = {k: trajectory_gaussian(p, T) for k, p in stage.conditioned.items()}
-    samples = {k: g.sample(n, generator) for k, g in cond.items()}
+    samples = {_conditioned_name(k): g.sample(n, generator) for k, g in cond.items()}
     return {
         "promp_dofs": plot_promp_dofs(
             trajectory_gaussian(stage.demos, T),
@@ -643,8 +797,13 @@ def make_promp_figures(
             demos.dof_names,
             demos.units,
         ),
-        "views": plot_views(samples, sdf, demos.positions, stage.goals, opt.mean),
+        "views": plot_views(samples, sdf, demos.positions, stage.goals, opt.mean, demos.units),
     }
+
+
+def _conditioned_name(key: str) -> str:
+    """ "box_4" -> "ProMP conditioned on box 4"."""
+    return f"ProMP conditioned on {key.replace('_', ' ')}"
 
 
 def make_joint_promp_figures(
@@ -672,7 +831,7 @@ def make_joint_promp_figures(
     cond = {k: trajectory_gaussian(p, T) for k, p in stage.conditioned.items()}
     with torch.no_grad():
         ee = {
-            k: problem.to_task_space(g.sample(n, generator), normalized=False)
+            _conditioned_name(k): problem.to_task_space(g.sample(n, generator), normalized=False)
             for k, g in cond.items()
         }
         ee_opt = problem.to_task_space(opt.mean, normalized=False)
@@ -685,7 +844,7 @@ def make_joint_promp_figures(
             list(problem.robot.joint_names),
             "rad",
         ),
-        "views": plot_views(ee, problem.sdf, demos.positions, stage.goals, ee_opt),
+        "views": plot_views(ee, problem.sdf, demos.positions, stage.goals, ee_opt, demos.units),
     }
 
 
