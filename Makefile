@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 # e.g. https://download.pytorch.org/whl/cpu; empty: pip's own configuration
 TORCH_INDEX ?=
 
-.PHONY: run test venv bench clean-venv
+.PHONY: run test venv bench notebooks clean-venv
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -29,8 +29,15 @@ TEST_WORKERS ?= 2
 test: $(STAMP)
 	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
+# the speed benchmark, then docs/results.md and the README's summary from every benchmark's
+# outputs (benchmarks/README.md lists the longer benchmarks and what they write)
 bench: $(STAMP)
 	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/run.py
+	$(BIN)/python benchmarks/results.py
+
+# executed copies of notebooks/ with their pictures, in docs/notebooks/ (full settings)
+notebooks: $(STAMP)
+	$(BIN)/python tools/execute_notebooks.py
 
 clean-venv:
 	rm -rf $(VENV)

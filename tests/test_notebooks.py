@@ -80,3 +80,19 @@ def test_notebook_runs_without_errors(path, tmp_path, monkeypatch):
     assert any(o.output_type == "stream" for o in outputs), f"{path.name} printed nothing"
     images = [o for o in outputs if "image/png" in o.get("data", {})]
     assert images, f"{path.name} shows no figure"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_executed_copy_is_current_and_shows_its_pictures(path):
+    """docs/notebooks/ holds each notebook executed (`make notebooks`), code as in the
+    source: a changed notebook without a regenerated copy fails here."""
+    import nbformat
+
+    copy = ROOT / "docs" / "notebooks" / path.name
+    assert copy.is_file(), f"{copy} is missing: run make notebooks"
+    source, executed = (nbformat.read(p, as_version=4) for p in (path, copy))
+    code = [[c.source for c in nb.cells if c.cell_type == "code"] for nb in (source, executed)]
+    assert code[0] == code[1], f"{copy.name} is stale: run make notebooks"
+    outputs = [o for c in executed.cells if c.cell_type == "code" for o in c.outputs]
+    assert not [o for o in outputs if o.output_type == "error"]
+    assert any("image/png" in o.get("data", {}) for o in outputs), f"{copy.name} has no picture"

@@ -260,7 +260,7 @@ _UNITS = {
     "merge_repaired": "bool",
     "reachable": "bool",
     "refined": "bool",
-    "status": "converged | max_iterations | infeasible | time_budget",
+    "status": "converged | max_iterations | infeasible | time_budget | unchanged",
     "demo_log_likelihood": "nats",
     "jerk": "world^2 per step^6",  # STOMP: mean squared third difference of its trajectory
     "method": "text",
