@@ -62,6 +62,7 @@ from torch_demoopt.baselines import StompConfig, stomp, trajectory_metrics
 from torch_demoopt.costs import ObstacleReward, collision_free
 from torch_demoopt.demos import load_lasa
 from torch_demoopt.distributions.fit import fit_trajectory_gaussian
+from torch_demoopt.metrics import mean_squared_jerk
 from torch_demoopt.optim.merge import merge_windows
 from torch_demoopt.optim.optimize import MergeConfig, OptimizerConfig, WindowConfig, optimize
 from torch_demoopt.optim.windows import Windows
@@ -88,9 +89,8 @@ STOMP_VARIANTS = {
 
 
 def jerk(x: torch.Tensor) -> float:
-    """(N, T, D) -> mean squared third difference over samples, steps and DoFs."""
-    j = x[:, 3:] - 3 * x[:, 2:-1] + 3 * x[:, 1:-2] - x[:, :-3]
-    return float(j.square().mean())
+    """(N, T, D) -> mean squared third difference (`metrics.mean_squared_jerk`) as a float."""
+    return float(mean_squared_jerk(x))
 
 
 def build_scene() -> dict:

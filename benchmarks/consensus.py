@@ -3,7 +3,7 @@
 "average" (the task-space default; ``auto`` picks "global" in joint space) re-assembles the
 window updates by the averaging of seed eq. 3.25 plus a nearest-positive-definite repair;
 "global" takes one update of the global Gaussian in information form
-(torch_demoopt/optim/global_step.py, ``window.amax`` = 0.01).
+(torch_demoopt/optim/consensus.py, ``window.amax`` = 0.01).
 Both run with everything else unchanged, seed 0, on:
 
 * **pick-and-place A-D**: the default job of each setting (conf/scene/pick_place_{a..d},

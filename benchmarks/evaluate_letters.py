@@ -57,6 +57,7 @@ from torch_demoopt.costs.obstacle import ObstacleReward
 from torch_demoopt.demos import load_lasa
 from torch_demoopt.distributions.fit import Regularization, fit_trajectory_gaussian
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
+from torch_demoopt.metrics import far_steps, mean_squared_jerk
 from torch_demoopt.optim.merge import merge_windows
 from torch_demoopt.optim.optimize import (
     MergeConfig,
@@ -124,19 +125,9 @@ def zero_reward(x: torch.Tensor) -> torch.Tensor:
 
 
 # -------------------------------------------------------------------- metrics
-def far_mask(near: torch.Tensor, length: int) -> torch.Tensor:
-    """(T,) bool: steps more than 2 * length from every near step (all if none is near)."""
-    t = torch.arange(near.shape[0])
-    s = t[near.cpu()]
-    if s.numel() == 0:
-        return torch.ones_like(near, dtype=torch.bool)
-    return ((t[:, None] - s[None, :]).abs().amin(-1) > 2 * length).to(near.device)
-
-
-def squared_jerk(x: torch.Tensor) -> torch.Tensor:
-    """(N, T, D) -> () mean squared third difference along time."""
-    j = x[:, 3:] - 3 * x[:, 2:-1] + 3 * x[:, 1:-2] - x[:, :-3]
-    return j.square().mean()
+# the library's definitions (torch_demoopt/metrics.py), under the names the benchmarks use
+far_mask = far_steps  # (T,) bool: steps more than 2 * length from every near step
+squared_jerk = mean_squared_jerk  # (N, T, D) -> () mean squared third difference
 
 
 def _ratio_over(final: TrajectoryGaussian, demos: TrajectoryGaussian, mask: torch.Tensor):

@@ -53,9 +53,7 @@ from torch_demoopt.robots import (
     RobotSpheres,
 )
 from torch_demoopt.tasks import TASKS, build_joint_task
-from torch_demoopt.tasks.joint import (
-    DEFAULT_BASES,
-)
+from torch_demoopt.tasks.robot_setup import DEFAULT_BASES
 
 HERE = Path(__file__).resolve().parent
 SEEDS = (0, 1, 2, 3, 4)

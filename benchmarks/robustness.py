@@ -73,6 +73,7 @@ from torch_demoopt.costs.obstacle import ObstacleReward
 from torch_demoopt.demos import lasa_shapes, load_lasa
 from torch_demoopt.distributions.fit import fit_trajectory_gaussian
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
+from torch_demoopt.metrics import mean_squared_jerk
 from torch_demoopt.optim.optimize import OptimizerConfig, WindowConfig, optimize
 from torch_demoopt.promp.pipeline import trajectory_gaussian
 from torch_demoopt.scene import GridSDF, Sphere
@@ -145,10 +146,7 @@ def build_scene(positions: torch.Tensor, demos: TrajectoryGaussian, fraction: fl
 
 
 # --------------------------------------------------------------------- metrics
-def squared_jerk(x: torch.Tensor) -> torch.Tensor:
-    """(N, T, D) -> () mean squared third difference along time."""
-    j = x[:, 3:] - 3 * x[:, 2:-1] + 3 * x[:, 1:-2] - x[:, :-3]
-    return j.square().mean()
+squared_jerk = mean_squared_jerk  # the library's definition (torch_demoopt/metrics.py)
 
 
 def _ratio(q: TrajectoryGaussian, d: TrajectoryGaussian, mask: torch.Tensor):

@@ -24,7 +24,7 @@ from torch_demoopt.metrics import (
     TASK_IK_KEYS,
 )
 from torch_demoopt.robots import IIWA14_URDF
-from torch_demoopt.tasks.joint import DEFAULT_BASES
+from torch_demoopt.tasks.robot_setup import DEFAULT_BASES
 
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "optimize.py"
 F64 = torch.float64
@@ -362,7 +362,8 @@ def test_end_effector_conditioning_is_the_map_estimate():
     from torch_demoopt.promp import ProMP
     from torch_demoopt.promp.basis import GaussianBasis
     from torch_demoopt.robots import BaseFrame, Planar2Link, RobotSpheres, fit_spheres
-    from torch_demoopt.tasks.joint import RobotSetup, condition_on_end_effector
+    from torch_demoopt.tasks.joint_promp import condition_on_end_effector
+    from torch_demoopt.tasks.robot_setup import RobotSetup
 
     arm = Planar2Link(1.0, 0.8)
     setup = RobotSetup(

@@ -26,7 +26,7 @@ from torch_demoopt.metrics import (
 )
 from torch_demoopt.robots import Planar2Link, RobotSpheres, fit_spheres
 from torch_demoopt.scene import Scene, Sphere
-from torch_demoopt.tasks.joint_space import build_joint_space_problem
+from torch_demoopt.tasks.joint_problem import build_joint_space_problem
 
 F64 = torch.float64
 K, T = 5, 15

@@ -87,7 +87,7 @@ of q are cut at the joint limits where the robot is evaluated, as they would be 
 
 Conditioned in joint space (`joint_conditioned_metrics`, `JOINT_CONDITIONED_KEYS`): the
 joint-space ProMP conditioned on its end effector reaching goal g at z_g
-(`tasks.joint.condition_on_end_effector`): whole-arm ``collision_free_rate`` /
+(`tasks.joint_promp.condition_on_end_effector`): whole-arm ``collision_free_rate`` /
 ``safety_free_rate``, ``joint_limit_rate``, ``ee_goal_error`` = ||ee(mean of p_g at z_g) -
 g|| [world units], ``ee_start_error`` = ||ee(mean of p_g at 0) - mean of the demos' start||
 [world units], ``kl_to_demos`` and ``jerk_ratio`` (against the demos' joint ProMP
@@ -762,7 +762,7 @@ def joint_conditioned_metrics(
         phase: phase at which the goal was observed.
         reach: what the clearance search of the goal posture found ({"reachable": bool,
             "best_clearance": m, "goal_ik_error": m}), or None (no search: null).
-        refined: whether p_g was re-optimised (`tasks.joint.refine_conditioned`), or None
+        refined: whether p_g was re-optimised (`tasks.joint_promp.refine_conditioned`), or None
             (no refinement asked for).
     """
     from torch_demoopt.promp.pipeline import trajectory_gaussian
@@ -829,7 +829,8 @@ def task_ik_metrics(
     """Robot metrics of a task-space result mapped to joints (`TASK_IK_KEYS`).
 
     Args:
-        mapped: `tasks.joint_space.TaskToJoint` (IK of the mean (1, T, D) and of samples (n, T, D)).
+        mapped: `tasks.joint_problem.TaskToJoint` (IK of the mean (1, T, D), of samples
+            (n, T, D)).
         spheres: the arm's `RobotSpheres`.
         sdf_base: signed distance in the robot's base frame [world units].
         safety_radius: eps [world units].

@@ -12,7 +12,7 @@ ee_link: iiwa_link_ee
 spheres: null          # null: the shipped spheres.yaml
 # Where the iiwa stands for pick_place: 0.05 m in front of the table's front edge on a 0.3 m
 # pedestal, facing the boxes (base_rpy null: the task's yaw of +90 deg). At the task's
-# standard placement (0, -0.3, 0.12) (tasks/joint.py) the arm is nearly stretched at the
+# standard placement (0, -0.3, 0.12) (tasks/robot_setup.py) the arm is nearly stretched at the
 # boxes (0.86 of 0.95 m reach) and cannot bend over an obstacle: the largest whole-arm
 # clearance with the flange within 1 cm of a box (gradient search, 128-512 starts) is
 # < 0 for every box of setting B and for boxes 3 and 4 of D, so no default could reach
@@ -39,7 +39,7 @@ max_ik_residual: 0.001 # [m]
 safety_radius: 0.03
 min_joint_std: 0.01    # [rad]
 ik_samples: 100
-# End-effector goal term of the joint-space reward (tasks/joint.py, module docstring):
+# End-effector goal term of the joint-space reward (tasks/joint.py; docs/design-notes.md):
 # penalty 100 per step and std beyond 3 std (Mahalanobis) of the demos' positions at the
 # grasp (step 0) and the drop (step -1). Without it the arm got around the obstacles of B
 # and D by moving the flange 0.15 / 0.34 m off the demos' end, and (with plain IK) started
@@ -50,7 +50,7 @@ goal_threshold: 3.0
 goal_steps: [0, -1]
 goal_min_std: 0.005  # [m], added to the demos' spread at those steps
 # ProMP stage: re-optimise a conditioned ProMP against the whole-arm reward (iterations;
-# tasks/joint.py refine_conditioned) when fewer than 0.99 of its samples are clear and
+# tasks/joint_promp.py refine_conditioned) when fewer than 0.99 of its samples are clear and
 # within the limits (conditioned.box_k.refined). Box 4 whole-arm c.-f. on C, when the
 # optimised ProMP itself was conditioned: 0.476 -> 0.999.
 refine_iterations: 30

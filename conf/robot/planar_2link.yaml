@@ -1,7 +1,7 @@
 # Planar two-link arm for the letters (seed section 3.3, Figs. 3.18-3.23).
 # Lengths in the letters' units, mm: LASA letters lie within about +-45 mm of the origin.
 # With two 100 mm links and the task's standard base at (70, -85) mm turned by +90 deg
-# (robot.base: null, torch_demoopt/tasks/joint.py) every letter point is 47-174 mm from
+# (robot.base: null, torch_demoopt/tasks/robot_setup.py) every letter point is 47-174 mm from
 # the base: inside the reachable annulus 0-200 mm, away from its borders (where IK is
 # singular).
 #   python experiments/optimize.py task=letter robot=planar_2link space=joint
@@ -18,7 +18,7 @@ l2: 100.0              # [mm]
 # over the obstacle of GShape and Sshape for many steps (whole-arm collision-free 0.92 and
 # 0.81, KL 2200-3400, the letter bent out of shape), "down" that of JShape and Snake.
 # auto takes, for all demos and steps alike, the branch whose IK'd demos the whole-arm
-# reward penalises less (tasks/joint_space.py `whole_arm_elbow`; docs/design-notes.md,
+# reward penalises less (tasks/joint_problem.py `whole_arm_elbow`; docs/design-notes.md,
 # "The planar letter arm in joint space"); the log says which and why.
 elbow: auto
 base: null             # null: [70, -85] [mm]; or [x, y] [mm]

@@ -13,7 +13,7 @@ ee_link: null          # required: the end-effector link (the demos are its posi
 spheres: null
 sphere_radius: 0.05    # [m]
 sphere_spacing: null   # null: = sphere_radius
-base: null             # null: the task's standard placement (tasks/joint.py)
+base: null             # null: the task's standard placement (tasks/robot_setup.py)
 base_rpy: null
 q0: null               # null: the middle of the joint limits
 normalization: demos

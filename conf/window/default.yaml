@@ -6,7 +6,7 @@ defaults:
 size: "11"       # points (11) or a fraction of T ("3/15"); size = T: one window
 stride: 1
 coupled: true    # shared samples of one global policy (ours) or independent windows (seed)
-# coupled only: "average" (eq. 3.25 + PD repair), "global" (optim/global_step.py), or
+# coupled only: "average" (eq. 3.25 + PD repair), "global" (optim/consensus.py), or
 # "auto": global in joint space, average in task space (measured; config/schema.py
 # check_choices says why)
 consensus: auto

@@ -6,7 +6,7 @@ defaults:
 size: "3/15"
 stride: 1
 coupled: true
-# coupled only: "average" (eq. 3.25 + PD repair), "global" (optim/global_step.py), or
+# coupled only: "average" (eq. 3.25 + PD repair), "global" (optim/consensus.py), or
 # "auto": global in joint space, average in task space (measured; config/schema.py
 # check_choices says why)
 consensus: auto

@@ -151,7 +151,7 @@ def test_auto_grid_bounds_cover_demos_and_obstacles():
 
 def test_the_arm_keeps_its_own_safety_radius():
     """robot.safety_radius (the spheres' clearance) overrides the scene's; null falls back."""
-    from torch_demoopt.tasks.joint import arm_safety_radius
+    from torch_demoopt.tasks.robot_setup import arm_safety_radius
 
     kuka = compose(["robot=kuka_iiwa14"])
     assert kuka.scene.safety_radius == 0.05 and arm_safety_radius(kuka) == 0.03

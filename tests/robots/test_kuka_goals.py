@@ -1,6 +1,6 @@
 """The end effector reaches its goals in joint space: the goal term of the joint-space reward
 (costs/robot_obstacle.py `EndEffectorGoalReward`), its construction from the demos
-(tasks/joint.py `demo_goal_reward`) and the re-optimisation of a conditioned ProMP
+(tasks/joint.py `demo_goal_reward`, tasks/joint_promp.py) and the re-optimisation of a conditioned ProMP
 (`refine_conditioned`)."""
 
 from __future__ import annotations
@@ -15,7 +15,8 @@ from torch_demoopt.config.schema import RobotConfig
 from torch_demoopt.costs.robot_obstacle import EndEffectorGoalReward
 from torch_demoopt.errors import UserInputError
 from torch_demoopt.robots import Planar2Link
-from torch_demoopt.tasks.joint import demo_goal_reward, end_effector_world
+from torch_demoopt.tasks.joint import demo_goal_reward
+from torch_demoopt.tasks.robot_setup import end_effector_world
 
 F64 = torch.float64
 
@@ -195,7 +196,7 @@ def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_both_ends():
     from torch_demoopt.costs.robot_obstacle import robot_collision_free
     from torch_demoopt.promp.pipeline import promp_from_distribution, trajectory_gaussian
     from torch_demoopt.tasks import TASKS, build_joint_task
-    from torch_demoopt.tasks.joint import (
+    from torch_demoopt.tasks.joint_promp import (
         condition_on_end_effector,
         held_start,
         refine_conditioned,

@@ -21,7 +21,7 @@ from torch_demoopt.robots import (
     fit_spheres,
 )
 from torch_demoopt.scene import Scene, Sphere
-from torch_demoopt.tasks.joint_space import (
+from torch_demoopt.tasks.joint_problem import (
     JointNormalization,
     build_joint_space_problem,
     task_result_to_joint,

@@ -1,4 +1,4 @@
-"""`tasks.joint.transfer_deformation`: the optimised change of the demos carried over to the
+"""`tasks.joint_promp.transfer_deformation`: the optimised change of the demos carried over to the
 demos given a new goal, against closed forms."""
 
 import pytest
@@ -6,7 +6,7 @@ import torch
 from torch.testing import assert_close
 
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
-from torch_demoopt.tasks.joint import transfer_deformation
+from torch_demoopt.tasks.joint_promp import transfer_deformation
 
 T, D = 15, 3
 F64 = torch.float64
@@ -74,7 +74,7 @@ def test_kuka_box_1_of_setting_b_is_reached_smoothly_and_clear():
     from torch_demoopt.optim.optimize import optimize
     from torch_demoopt.promp.pipeline import trajectory_gaussian
     from torch_demoopt.tasks import TASKS, build_joint_task
-    from torch_demoopt.tasks.joint import joint_promp_stage
+    from torch_demoopt.tasks.joint_promp import joint_promp_stage
 
     conf = compose(
         [

@@ -10,7 +10,7 @@ The groups ``optimizer``, ``window``, ``merge`` and ``promp`` and the keys ``sto
 `MergeConfig`, `ProMPConfig`, `StompConfig`, `CPMPConfig`) and ``task.regularization``
 reuses `Regularization`: `OmegaConf.to_object` of a composed config hands the library
 exactly the objects it takes, and a new library parameter is a new config key without any
-glue code. ``robot`` is this module's `RobotConfig` (tasks/joint.py reads it).
+glue code. ``robot`` is this module's `RobotConfig` (tasks/robot_setup.py reads it).
 
 Values are checked by the code that uses them (the library raises `UserInputError` naming
 the key), not here: the schema fixes names and types, the library fixes ranges.
@@ -152,7 +152,7 @@ class SceneConfig:
 
 @dataclass
 class RobotConfig:
-    """The robot that executes the task (seed section 3.3; see tasks/joint.py).
+    """The robot that executes the task (seed section 3.3; see tasks/robot_setup.py).
 
     Lengths are in world units, the units of the demonstrations and the scene (mm for the
     LASA letters, m for pick-and-place); angles in rad.
@@ -168,7 +168,7 @@ class RobotConfig:
     sphere_spacing: largest distance between fitted sphere centres [world units]; null:
         `sphere_radius`.
     base: position of the robot base in the world [world units], 2 (planar) or 3
-        numbers; null: the task's standard placement (tasks/joint.py, `DEFAULT_BASES`).
+        numbers; null: the task's standard placement (tasks/robot_setup.py, `DEFAULT_BASES`).
     base_rpy: orientation of the base, roll-pitch-yaw about fixed world axes [rad]
         (URDF convention); [yaw] or [0, 0, yaw] for the planar arm; null: the task's
         standard placement.
@@ -176,9 +176,9 @@ class RobotConfig:
         null: the middle of the joint limits.
     l1, l2: link lengths of planar_2link [world units].
     elbow: planar_2link's IK branch, "up" (q2 <= 0), "down" (q2 >= 0) or "auto" (the one
-        the demos' whole-arm obstacle cost prefers, `tasks.joint_space.whole_arm_elbow`).
+        the demos' whole-arm obstacle cost prefers, `tasks.joint_problem.whole_arm_elbow`).
     normalization: per-joint normalisation of the joint-space optimisation (seed 3.3.2):
-        "demos", "limits" or "none" (tasks/joint_space.py).
+        "demos", "limits" or "none" (tasks/joint_problem.py).
     limit_margin: band inside the joint limits penalised by the joint-limit reward [rad];
         null: no penalty (rollouts are still cut at the limits).
     limit_weight: that penalty per step and joint at a limit.
@@ -202,7 +202,7 @@ class RobotConfig:
     refine_iterations: space=joint, ProMP stage: iterations of a warm-started
         re-optimisation of a conditioned ProMP against the whole-arm reward plus a goal
         term at the conditioned goal (`goal_threshold` x ``promp.observation_std``), with
-        the conditioned distribution itself as d and start (tasks/joint.py
+        the conditioned distribution itself as d and start (tasks/joint_promp.py
         `refine_conditioned`), run for the ProMPs of which fewer than 0.99 of 500 samples
         are whole-arm collision-free and within the limits (``conditioned.box_k.refined``);
         0 switches it off.

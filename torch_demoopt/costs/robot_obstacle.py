@@ -188,7 +188,7 @@ class EndEffectorGoalReward:
 
     Args:
         ee_fn: (..., D) joint angles [rad] -> (..., dim) end-effector positions [m] in the
-            frame of `mean` (e.g. `tasks.joint.end_effector_world` of a robot).
+            frame of `mean` (e.g. `tasks.robot_setup.end_effector_world` of a robot).
         steps: G time steps (negative counts from the end, -1 = last).
         mean: (G, dim) centres of the goal regions [m].
         cov: (G, dim, dim) their covariances [m^2], positive definite.

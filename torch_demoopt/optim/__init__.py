@@ -2,7 +2,7 @@
 smooth deformations of d (deformation.py); the full-Gaussian policy is the seed's: modified
 REPS (reps.py, eqs. 3.3-3.23), sliding windows (windows.py, section 3.1.2), merges
 (merge.py, eq. 3.25 and the pseudo code of 3.1.2), the coupling of windows (coupling.py,
-global_step.py), the loop (optimize.py; the bookkeeping both loops share: history.py) and
+consensus.py), the loop (optimize.py; the bookkeeping both loops share: history.py) and
 warm starts (warm_start.py). It knows nothing of scenes, robots or logging: it takes a
 reward callable.
 

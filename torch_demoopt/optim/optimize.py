@@ -13,7 +13,7 @@ Two ways to run the windows (``WindowConfig.coupled``):
   consensus step (``WindowConfig.consensus``): by default (``"average"``) the averaging of
   eq. 3.25, repaired to the nearest positive definite matrix; ``"global"`` instead takes
   one update of the global Gaussian in information form from the windows' duals, capped
-  towards d by ``amax`` near obstacles (`optim.global_step`: it keeps the demos'
+  towards d by ``amax`` near obstacles (`optim.consensus`: it keeps the demos'
   correlations; the configs use it in joint space, `config.schema.check_choices` says why
   not in task space).
   Every iteration therefore optimises the very distribution it samples from, and
@@ -53,9 +53,9 @@ from tqdm.auto import tqdm
 from torch_demoopt.distributions.fit import uncorrelated_start
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
+from torch_demoopt.optim.consensus import GlobalConsensus
 from torch_demoopt.optim.coupling import shared_weights
 from torch_demoopt.optim.deformation import optimize_deformation
-from torch_demoopt.optim.global_step import GlobalConsensus
 from torch_demoopt.optim.history import (
     HISTORY_TAGS,
     check_reward,
@@ -118,7 +118,7 @@ class WindowConfig:
     coupled: optimise all windows on shared samples of one global policy (ours) or
     independently (the seed);
     consensus (coupled only): how the window updates become the next global policy,
-    "average" (eq. 3.25 + nearest-PD repair) or "global" (`optim.global_step`);
+    "average" (eq. 3.25 + nearest-PD repair) or "global" (`optim.consensus`);
     amax: with "global", the largest a = B / (B + eta) a window that sees a penalty takes
     towards d per iteration, in (0, 1] (1: no cap)."""
 

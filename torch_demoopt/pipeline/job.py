@@ -20,7 +20,8 @@ outputs/multirun/.../<num>_<overrides>/) the run writes:
 Every file is written atomically, and result.pt / metrics.json only after everything else
 succeeded, so a run directory with a metrics.json is a complete run.
 
-With a robot (``robot=planar_2link | kuka_iiwa14 | urdf``, torch_demoopt/tasks/joint.py):
+With a robot (``robot=planar_2link | kuka_iiwa14 | urdf``, torch_demoopt/tasks/robot_setup.py,
+tasks/joint.py, tasks/joint_promp.py):
 
 - ``space=task`` (default): as above, then the optimised distribution's mean and
   ``robot.ik_samples`` samples are mapped to joints by IK (seed Fig. 3.18); metrics.json
@@ -179,7 +180,7 @@ def run(config, run_dir: str | os.PathLike | None = None) -> RunOutput:
         return RunOutput(conf, metrics, result, figs, problem, run_dir=run_dir)
     setup = None
     if conf.robot.name != "none":
-        from torch_demoopt.tasks.joint import build_robot
+        from torch_demoopt.tasks.robot_setup import build_robot
 
         setup = build_robot(conf, problem.demos.D, problem=problem)
         if setup.elbow_costs is not None:
@@ -329,7 +330,7 @@ def _save_arm_gif(
     """``arm.gif`` (or `name`): the arm following joint trajectory q (T, D) [rad] (cut at
     the limits), with optional marked points ({label: (dim,) [world units]})."""
     from torch_demoopt.costs.joint_limits import clip_to_limits
-    from torch_demoopt.tasks.joint import link_points
+    from torch_demoopt.tasks.robot_setup import link_points
     from torch_demoopt.viz.animation import animate_arm, save_gif
 
     lo, hi = setup.limits
@@ -363,7 +364,7 @@ def _save_conditioned_gifs(run_dir: Path, setup, stage, problem, T: int) -> None
 def task_space_robot(conf, setup, result, sdf, metrics: dict, device):
     """Space=task with a robot: IK of the optimised mean and samples (seed Fig. 3.18); adds
     `TASK_IK_KEYS` to ``metrics`` (after the task-space keys). Returns the
-    `tasks.joint_space.TaskToJoint`."""
+    `tasks.joint_problem.TaskToJoint`."""
 
     from torch_demoopt.tasks.joint import map_task_result
 
@@ -483,10 +484,10 @@ def run_joint(conf, task_problem, setup, run_dir: Path | None, config_dict: dict
 
 
 def joint_promp_stage(conf, jt, result, metrics: dict, tb, device):
-    """The ProMP stage in joint space (`tasks.joint.joint_promp_stage`); adds
+    """The ProMP stage in joint space (`tasks.joint_promp.joint_promp_stage`); adds
     ``metrics["conditioned"]`` and logs it. Returns the `ProMPStage`."""
 
-    from torch_demoopt.tasks.joint import joint_promp_stage as stage_fn
+    from torch_demoopt.tasks.joint_promp import joint_promp_stage as stage_fn
 
     g = torch.Generator(device=device).manual_seed(conf.seed + 3)
     stage, cond = stage_fn(conf, jt, result.final, g)

@@ -5,7 +5,7 @@
 `RobotSpheres` attaches collision spheres to the links (`IIWA14_SPHERES` for the iiwa),
 `ik_trajectories` maps task-space paths to joints, and `BaseFrame` places a robot in the
 world. The joint-space optimisation problem built from them (with the whole-arm reward of
-`costs`) is `tasks.joint_space`.
+`costs`) is `tasks.joint_problem`.
 """
 
 from torch_demoopt.robots.chain import IIWA14_URDF, ChainFK, JointSpec, KinematicChain

@@ -1,4 +1,4 @@
-"""The global consensus step of the coupled loop (optim/global_step.py)."""
+"""The global consensus step of the coupled loop (optim/consensus.py)."""
 
 import dataclasses
 
@@ -11,8 +11,7 @@ from toys import circle_reward, toy_demos
 from torch_demoopt.distributions.fit import uncorrelated_start
 from torch_demoopt.distributions.gaussian import TrajectoryGaussian
 from torch_demoopt.errors import UserInputError
-from torch_demoopt.optim.coupling import shared_weights
-from torch_demoopt.optim.global_step import (
+from torch_demoopt.optim.consensus import (
     GlobalConsensus,
     capped_steps,
     chain_terms,
@@ -20,6 +19,7 @@ from torch_demoopt.optim.global_step import (
     from_information,
     interpolate_chain,
 )
+from torch_demoopt.optim.coupling import shared_weights
 from torch_demoopt.optim.merge import chain_merge
 from torch_demoopt.optim.optimize import (
     MergeConfig,
