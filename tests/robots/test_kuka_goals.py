@@ -1,7 +1,7 @@
 """The end effector reaches its goals in joint space: the goal term of the joint-space reward
 (costs/robot_obstacle.py `EndEffectorGoalReward`), its construction from the demos
-(tasks/joint.py `demo_goal_reward`, tasks/joint_promp.py) and the re-optimisation of a conditioned ProMP
-(`refine_conditioned`)."""
+(tasks/joint.py `demo_goal_reward`) and the re-optimisation of a conditioned ProMP
+(tasks/joint_promp.py `refine_conditioned`)."""
 
 from __future__ import annotations
 
