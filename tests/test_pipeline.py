@@ -130,3 +130,19 @@ def test_facade_names_the_notebook_needs():
     assert promp.condition(1.0, result.final.mean[-1]).n_dofs == 2
     fig = tdo.plot_samples(result.final.sample(5, torch.Generator().manual_seed(0)), scene)
     assert fig.axes
+
+
+def test_the_library_core_imports_without_hydra():
+    """Hydra and OmegaConf stay in config/ (when a config is stored or composed), the
+    pipeline and the entry points: demos, scenes, the optimiser, ProMPs, tasks, metrics and
+    the facade import without them (and without matplotlib)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, torch_demoopt, torch_demoopt.tasks, torch_demoopt.config, "
+        "torch_demoopt.metrics, torch_demoopt.promp, torch_demoopt.optim, torch_demoopt.robots; "
+        "print([m for m in ('hydra', 'omegaconf', 'matplotlib') if m in sys.modules])"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

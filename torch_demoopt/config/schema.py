@@ -22,10 +22,11 @@ import dataclasses
 import hashlib
 import math
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
-from hydra.core.config_store import ConfigStore
-from omegaconf import DictConfig, OmegaConf
+if TYPE_CHECKING:  # Hydra and OmegaConf load only where a config is composed or stored
+    from hydra.core.config_store import ConfigStore
+    from omegaconf import DictConfig
 
 from torch_demoopt.baselines.cpmp import CPMPConfig
 from torch_demoopt.baselines.stomp import StompConfig
@@ -445,6 +446,8 @@ def check_known_keys(cfg: DictConfig, prefix: str = "") -> None:
     Raises:
         UserInputError: naming the first unknown key and the known ones beside it.
     """
+    from omegaconf import DictConfig, OmegaConf
+
     schema = OmegaConf.get_type(cfg)
     known = (
         {f.name for f in dataclasses.fields(schema)} if dataclasses.is_dataclass(schema) else None
@@ -491,12 +494,14 @@ def short_dirname(name: str, limit: int = 200) -> str:
     return f"{head}~{digest}"
 
 
-# registered at import: Hydra resolves the job folders before a job's code runs
-OmegaConf.register_new_resolver("demoopt_dirname", short_dirname, replace=True)
-
-
 def register_configs(cs: ConfigStore | None = None) -> None:
-    """Store the schemas: ``base_config`` and ``<group>/base_<group>``. Idempotent."""
+    """Store the schemas: ``base_config`` and ``<group>/base_<group>``, and register the
+    resolver ``demoopt_dirname`` (`short_dirname`). Idempotent. The entry points call it at
+    import: Hydra resolves the job folders before a job's code runs."""
+    from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
+
+    OmegaConf.register_new_resolver("demoopt_dirname", short_dirname, replace=True)
     cs = cs or ConfigStore.instance()
     cs.store(name="base_config", node=Config)
     cs.store(name="base_online_config", node=OnlineRunConfig)
