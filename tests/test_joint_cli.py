@@ -168,9 +168,9 @@ def test_planar_result_maps_back_through_closed_form_fk(letter_run):
 @pytest.fixture(scope="module")
 def kuka_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("joint_kuka") / "run"
-    proc = run_cli(
-        [*PICK, "robot=kuka_iiwa14", "space=joint", f"hydra.run.dir={run_dir}"], run_dir.parent
-    )
+    # the refinement runs (2 of its 30 iterations): what it does is tested in test_kuka_goals
+    args = [*PICK, "robot=kuka_iiwa14", "space=joint", "robot.refine_iterations=2"]
+    proc = run_cli([*args, f"hydra.run.dir={run_dir}"], run_dir.parent)
     assert proc.returncode == 0, proc.stderr
     return run_dir
 

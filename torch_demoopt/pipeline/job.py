@@ -342,6 +342,7 @@ def _save_arm_gif(
         problem.demos.positions,
         title=f"{setup.name}: {title}",
         marks=marks,
+        units=problem.demos.units,
     )
     save_gif(anim, run_dir / name)
 

@@ -21,7 +21,7 @@ import os
 import uuid
 from pathlib import Path
 
-from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.animation import AbstractMovieWriter, FuncAnimation
 from torch import Tensor
 
 from torch_demoopt.viz.figures import _figure, _np, _occupancy, draw_obstacles
@@ -75,6 +75,7 @@ def animate_arm(
     fps: float = 8.0,
     limits: tuple[Tensor, Tensor] | None = None,
     marks: dict[str, Tensor] | None = None,
+    units: str = "",
 ) -> FuncAnimation:
     """The arm moving through T configurations.
 
@@ -91,6 +92,7 @@ def animate_arm(
             arm, the path and the demos with a 5 % margin.
         marks: optional {label: (dim,) point [world units]} drawn as labelled markers,
             e.g. the grasp and the drop.
+        units: unit of the positions, in the axis labels.
 
     Returns:
         the `FuncAnimation` (one frame per time step); write it with `save_gif`.
@@ -142,8 +144,9 @@ def animate_arm(
             ax.plot(p[h], p[v], style, color="tab:orange", ms=11, mec="k", label=label)
         ax.set_xlim(lo[h], hi[h])
         ax.set_ylim(lo[v], hi[v])
-        ax.set_xlabel(_AXES[h])
-        ax.set_ylabel(_AXES[v])
+        u = f" [{units}]" if units else ""
+        ax.set_xlabel(f"{_AXES[h]}{u}")
+        ax.set_ylabel(f"{_AXES[v]}{u}")
         ax.set_aspect("equal", adjustable="box")
         if dim == 3:
             ax.set_title(name)
@@ -160,7 +163,48 @@ def animate_arm(
         head.set_text(f"{title}  t = {t}/{T - 1}".strip())
         return out
 
+    freeze_layout(fig)
     return FuncAnimation(fig, draw, frames=T, interval=1000.0 / fps, blit=False)
+
+
+def freeze_layout(fig) -> None:
+    """Lay the figure out once (constrained layout) and keep those positions for every
+    frame: re-running the layout each frame was most of a GIF's cost (the KUKA's two arm
+    GIFs took 19 s each, 15 frames of three panels)."""
+    fig.canvas.draw()
+    fig.set_layout_engine("none")
+
+
+class _GifWriter(AbstractMovieWriter):
+    """GIF frames taken from the canvas the animation has just drawn: `Animation.save`
+    draws every frame once itself, so a writer that renders it again (PillowWriter's
+    ``savefig``) pays twice. The figure is drawn at the writer's dpi while saving."""
+
+    def setup(self, fig, outfile, dpi=None):
+        super().setup(fig, outfile, dpi)
+        self._dpi_before = fig.dpi
+        fig.set_dpi(self.dpi)
+        self._frames = []
+
+    def grab_frame(self, **savefig_kwargs):
+        from PIL import Image
+
+        canvas = self.fig.canvas
+        w, h = canvas.get_width_height(physical=True)
+        rgba = bytes(canvas.buffer_rgba())
+        self._frames.append(Image.frombuffer("RGBA", (w, h), rgba, "raw", "RGBA", 0, 1))
+
+    def finish(self):
+        self.fig.set_dpi(self._dpi_before)
+        if not self._frames:
+            raise ValueError("an animation without frames cannot be written as GIF")
+        self._frames[0].save(
+            self.outfile,
+            save_all=True,
+            append_images=self._frames[1:],
+            duration=int(1000 / self.fps),
+            loop=0,
+        )
 
 
 def save_gif(anim: FuncAnimation, path: str | os.PathLike, fps: float = 8.0, dpi: int = 80) -> Path:
@@ -180,7 +224,7 @@ def save_gif(anim: FuncAnimation, path: str | os.PathLike, fps: float = 8.0, dpi
     # Pillow picks the format from the suffix, so the temporary file ends in .gif too
     tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}.tmp.gif")
     try:
-        anim.save(str(tmp), writer=PillowWriter(fps=fps), dpi=dpi)
+        anim.save(str(tmp), writer=_GifWriter(fps=fps), dpi=dpi)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)

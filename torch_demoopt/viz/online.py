@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 from torch import Tensor
 
+from torch_demoopt.viz.animation import freeze_layout
 from torch_demoopt.viz.figures import _figure, _np
 
 __all__ = ["animate_online", "plot_online"]
@@ -140,4 +141,5 @@ def animate_online(
         title.set_text(f["title"])
         return out
 
+    freeze_layout(fig)
     return FuncAnimation(fig, draw, frames=len(frames), interval=1000.0 / fps, blit=False)
