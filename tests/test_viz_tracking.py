@@ -334,3 +334,29 @@ def test_dofs_draw_the_demo_mean_on_top_of_the_initial_policy():
     assert "demos mean" in labels and "initial (mean = demos') mean" not in labels
     demo_line = next(ln for ln in fig.axes[0].get_lines() if ln.get_label() == "demos mean")
     assert demo_line.get_zorder() >= max(ln.get_zorder() for ln in fig.axes[0].get_lines())
+
+
+def test_arm_gif_has_one_frame_per_step_and_the_arm_moves(tmp_path):
+    """save_gif draws the static figure once and the arm over it per frame
+    (`viz.animation.Frames`): the frames are the animation's, at the asked dpi."""
+    import numpy as np
+    from PIL import Image
+
+    from torch_demoopt.viz.animation import animate_arm, save_gif
+
+    t = torch.linspace(0, 1, 6, dtype=torch.float64)
+    base = torch.zeros(6, 2, dtype=torch.float64)
+    elbow = torch.stack([torch.cos(t), torch.sin(t)], -1)
+    tip = elbow + torch.stack([torch.cos(2 * t), torch.sin(2 * t)], -1)
+    links = torch.stack([base, elbow, tip], 1)  # (T=6, L=3, 2)
+    anim = animate_arm(links, title="arm", units="m")
+    path = save_gif(anim, tmp_path / "arm.gif", dpi=50)
+    im = Image.open(path)
+    assert im.n_frames == 6
+    w, h = anim.frames_spec.figure.get_size_inches() * 50
+    assert im.size == (round(w), round(h))
+    frames = []
+    for k in (0, 5):
+        im.seek(k)
+        frames.append(np.asarray(im.convert("RGB"), dtype=np.int16))
+    assert np.abs(frames[0] - frames[1]).sum() > 0  # the arm moved between the frames

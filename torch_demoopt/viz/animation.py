@@ -19,7 +19,10 @@ from __future__ import annotations
 
 import os
 import uuid
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from matplotlib.animation import AbstractMovieWriter, FuncAnimation
 from torch import Tensor
@@ -161,10 +164,56 @@ def animate_arm(
             tr.set_data(trace[: t + 1, h], trace[: t + 1, v])
             out += [arm, tr]
         head.set_text(f"{title}  t = {t}/{T - 1}".strip())
-        return out
+        return [*out, head]
 
     freeze_layout(fig)
-    return FuncAnimation(fig, draw, frames=T, interval=1000.0 / fps, blit=False)
+    anim = FuncAnimation(fig, draw, frames=T, interval=1000.0 / fps, blit=False)
+    anim.frames_spec = Frames(fig, draw, T)  # what save_gif draws quickly
+    return anim
+
+
+@dataclass
+class Frames:
+    """An animation `save_gif` can write by redrawing only what changes.
+
+    Attributes:
+        figure: the figure, laid out (`freeze_layout`).
+        update: frame index -> the artists it changed (everything else is static).
+        count: number of frames.
+    """
+
+    figure: Any
+    update: Callable[[int], list]
+    count: int
+
+
+def _blitted_frames(spec: Frames, dpi: int) -> list:
+    """The frames as PIL images: the static figure drawn once, each frame's changed artists
+    drawn over a copy of it."""
+    from PIL import Image
+
+    fig, canvas = spec.figure, spec.figure.canvas
+    old = fig.dpi
+    fig.set_dpi(dpi)
+    try:
+        changed = spec.update(0)
+        for a in changed:
+            a.set_visible(False)
+        canvas.draw()
+        background = canvas.copy_from_bbox(fig.bbox)
+        for a in changed:
+            a.set_visible(True)
+        w, h = canvas.get_width_height(physical=True)
+        frames = []
+        for t in range(spec.count):
+            canvas.restore_region(background)
+            for a in spec.update(t):
+                (a.axes or fig).draw_artist(a)
+            rgba = bytes(canvas.buffer_rgba())
+            frames.append(Image.frombuffer("RGBA", (w, h), rgba, "raw", "RGBA", 0, 1))
+    finally:
+        fig.set_dpi(old)
+    return frames
 
 
 def freeze_layout(fig) -> None:
@@ -224,7 +273,14 @@ def save_gif(anim: FuncAnimation, path: str | os.PathLike, fps: float = 8.0, dpi
     # Pillow picks the format from the suffix, so the temporary file ends in .gif too
     tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}.tmp.gif")
     try:
-        anim.save(str(tmp), writer=_GifWriter(fps=fps), dpi=dpi)
+        spec = getattr(anim, "frames_spec", None)
+        if spec is None:
+            anim.save(str(tmp), writer=_GifWriter(fps=fps), dpi=dpi)
+        else:
+            frames = _blitted_frames(spec, dpi)
+            frames[0].save(
+                tmp, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0
+            )
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
