@@ -82,7 +82,7 @@ from torch_demoopt.costs import collision_free
 from torch_demoopt.metrics import far_steps
 from torch_demoopt.optim.windows import Windows
 from torch_demoopt.scene import Scene
-from torch_demoopt.tasks.pick_place import build_pick_place_problem
+from torch_demoopt.tasks import build_problem
 
 HERE = Path(__file__).resolve().parent
 
@@ -105,7 +105,7 @@ COLUMNS = [
 def build_setting(setting: str) -> dict:
     """The default pick-and-place job of one setting (module docstring)."""
     conf = compose([f"scene=pick_place_{setting}"])
-    problem = build_pick_place_problem(conf)
+    problem = build_problem(conf)
     demos = problem.demo_dist
     layout = Windows.build(demos.T, conf.window.size, conf.window.stride)
     near = problem.sdf(demos.mean) <= conf.scene.safety_radius  # (T,)

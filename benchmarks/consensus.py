@@ -58,7 +58,7 @@ from torch_demoopt.optim.optimize import (
 )
 from torch_demoopt.optim.windows import Windows
 from torch_demoopt.scene import Scene
-from torch_demoopt.tasks.pick_place import build_pick_place_problem
+from torch_demoopt.tasks import build_problem
 
 HERE = Path(__file__).resolve().parent
 SEED = 0
@@ -91,7 +91,7 @@ def pick_place_problems() -> list[dict]:
     out = []
     for setting in SETTINGS:
         conf = compose([f"scene=pick_place_{setting}"])
-        problem = build_pick_place_problem(conf)
+        problem = build_problem(conf)
         out.append(
             {
                 "group": GROUPS[0],
@@ -129,7 +129,7 @@ def pick_place_problems() -> list[dict]:
     )
     for setting in SETTINGS[1:]:
         conf = compose([f"scene=pick_place_{setting}", f"scene.safety_radius={STUDY_SAFETY}"])
-        problem = build_pick_place_problem(conf)
+        problem = build_problem(conf)
         out.append(
             {
                 "group": GROUPS[1],

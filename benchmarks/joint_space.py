@@ -52,7 +52,7 @@ from torch_demoopt.robots import (
     KinematicChain,
     RobotSpheres,
 )
-from torch_demoopt.tasks import TASKS, build_joint_task
+from torch_demoopt.tasks import build_joint_task, build_problem
 from torch_demoopt.tasks.robot_setup import DEFAULT_BASES
 
 HERE = Path(__file__).resolve().parent
@@ -285,7 +285,7 @@ def fk_throughput() -> dict:
         )
     # one reward evaluation of the KUKA optimisation: 200 samples x 15 steps
     conf = compose(["scene=pick_place_d", "robot=kuka_iiwa14", "space=joint"])
-    task = TASKS[conf.task.name](conf)
+    task = build_problem(conf)
     prob = build_joint_task(conf, task).joint
     u = prob.demo_dist.sample(conf.optimizer.samples, torch.Generator().manual_seed(0))
     spheres = RobotSpheres(chain, IIWA14_SPHERES)

@@ -47,7 +47,7 @@ from torch_demoopt.scene import Scene
 from torch_demoopt.scene.depth_camera import DEFAULT_CAMERA, synthetic_scan
 from torch_demoopt.scene.point_cloud import save_point_cloud
 from torch_demoopt.scene.primitives import primitive_from_dict
-from torch_demoopt.tasks import TASKS
+from torch_demoopt.tasks import build_problem
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -86,7 +86,7 @@ def run(setting: str, source: str, extra: tuple[str, ...] = ()) -> tuple[dict, l
         compose([f"scene=pick_place_{setting}"]).scene.obstacles, 3, conf.scene.safety_radius
     )
     t0 = time.perf_counter()
-    problem = TASKS[conf.task.name](conf)
+    problem = build_problem(conf)
     build = time.perf_counter() - t0
     sdf, eps = problem.sdf, conf.scene.safety_radius
     result = optimize(

@@ -38,7 +38,7 @@ from torch_demoopt.scene.point_cloud import (
     save_point_cloud,
 )
 from torch_demoopt.scene.primitives import primitive_from_dict
-from torch_demoopt.tasks import TASKS
+from torch_demoopt.tasks import build_problem
 
 HERE = Path(__file__).resolve().parent
 TARGETS = {"condition_ms": 1.0, "sdf_build_s": 2.0}
@@ -47,7 +47,7 @@ N_POINTS = 200_000
 
 def time_conditioning() -> dict:
     conf = compose(["scene=pick_place_d"])
-    problem = TASKS[conf.task.name](conf)
+    problem = build_problem(conf)
     result = optimize(
         problem.demo_dist,
         problem.reward_fn,

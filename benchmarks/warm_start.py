@@ -101,10 +101,10 @@ def compose(overrides: list[str], name: str = "config"):
 
 
 def problem():
-    from torch_demoopt.tasks.pick_place import build_pick_place_problem
+    from torch_demoopt.tasks import build_problem
 
     register_configs()
-    return build_pick_place_problem(compose(["scene=pick_place_a"]))
+    return build_problem(compose(["scene=pick_place_a"]))
 
 
 def scene_of(obstacle) -> Scene:

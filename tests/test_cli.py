@@ -203,13 +203,13 @@ def test_config_typos_fail_at_composition(override):
 
 def test_default_scene_obstacle_sits_on_the_demo_mean():
     from torch_demoopt.demos import load_lasa
-    from torch_demoopt.tasks import build_letter_problem
+    from torch_demoopt.tasks import build_problem
 
     cfg = compose(["task=letter"])  # the letter task selects its scene, letter_default
     (obstacle,) = cfg.scene.obstacles
     assert obstacle.center is None and obstacle.on_demo_mean == 0.375
     assert obstacle.radius == 3.0 and cfg.scene.safety_radius == 1.0
-    demos, dist, scene, reward_fn, sdf = build_letter_problem(cfg)
+    demos, dist, scene, reward_fn, sdf = build_problem(cfg)
     assert demos.positions.shape == (7, 41, 2) and dist.mean.shape == (41, 2)
     mean15 = load_lasa(cfg.task.shape, cfg.task.points).positions.mean(0)[15]
     (placed,) = scene.obstacles
@@ -226,15 +226,15 @@ def test_default_scene_obstacle_sits_on_the_demo_mean():
 def test_default_obstacle_follows_the_chosen_shape_and_an_explicit_centre_wins():
     """task.shape=Worm puts the default obstacle on Worm's demo mean, not heee's."""
     from torch_demoopt.demos import load_lasa
-    from torch_demoopt.tasks import build_letter_problem
+    from torch_demoopt.tasks import build_problem
 
-    worm = build_letter_problem(compose(["task=letter", "task.shape=Worm"])).scene
+    worm = build_problem(compose(["task=letter", "task.shape=Worm"])).scene
     mean15 = load_lasa("Worm", 41).positions.mean(0)[15]
     torch.testing.assert_close(
         torch.tensor(worm.obstacles[0].center, dtype=torch.float64), mean15, rtol=0, atol=1e-9
     )
     moved = compose(["task=letter", "scene.obstacles.0.center=[-20.0, 5.0]"])
-    assert build_letter_problem(moved).scene.obstacles[0].center == (-20.0, 5.0)
+    assert build_problem(moved).scene.obstacles[0].center == (-20.0, 5.0)
 
 
 def test_obstacle_over_the_start_is_a_clear_error(tmp_path):

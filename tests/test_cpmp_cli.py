@@ -21,8 +21,8 @@ from torch_demoopt.io import load_result
 from torch_demoopt.metrics import METRIC_KEYS
 from torch_demoopt.optim.optimize import HISTORY_TAGS, WindowConfig
 from torch_demoopt.promp.pipeline import trajectory_gaussian
+from torch_demoopt.tasks import build_problem
 from torch_demoopt.tasks.cpmp_run import MONITOR_SAMPLES, cpmp_optimization, cpmp_record
-from torch_demoopt.tasks.letter import build_letter_problem
 
 OBSTACLE = {"kind": "circle", "center": [0.45, 0.9], "radius": 0.1}
 SMALL = dict(n_basis=6, outer_iterations=8, inner_iterations=30)
@@ -48,7 +48,7 @@ def toy_problem(grid_resolution=48, dtype="float64"):
     conf.scene.obstacles = [dict(OBSTACLE)]
     conf.scene.safety_radius = 0.03
     conf.scene.grid_resolution = grid_resolution
-    return build_letter_problem(conf)
+    return build_problem(conf)
 
 
 @pytest.fixture(scope="module")
@@ -217,7 +217,7 @@ def test_cli_method_cpmp_end_to_end(tmp_path):
     assert metrics["status"] == ref.status and metrics["iterations"] == ref.iterations
     assert_close(res.final.mean, ref.distribution.mean, rtol=1e-9, atol=1e-12)
     assert_close(res.final.covariance, ref.distribution.covariance, rtol=1e-9, atol=1e-12)
-    assert metrics["kl_to_demos_initial"] == 0.0
+    assert abs(metrics["kl_to_demos_initial"]) < 1e-9  # the start is the demos' ProMP
     assert_close(metrics["kl_to_demos"], float(res.history["kl/demos"][-1]), rtol=1e-12, atol=0)
     # cost/obstacle is eq. 3.2's cost of the monitoring samples: zero where none is penalised
     free = res.history["reward/free_fraction"] == 1

@@ -15,7 +15,7 @@ from cli_helpers import run_cli
 from torch_demoopt.baselines.stomp import StompConfig, stomp
 from torch_demoopt.config.schema import Config
 from torch_demoopt.errors import UserInputError
-from torch_demoopt.tasks.letter import build_letter_problem
+from torch_demoopt.tasks import build_problem
 from torch_demoopt.tasks.stomp_run import (
     STOMP_FORMAT,
     STOMP_METRIC_KEYS,
@@ -48,7 +48,7 @@ def toy_conf(**stomp_kw) -> Config:
 @pytest.fixture(scope="module")
 def stomp_run(tmp_path_factory):
     conf = toy_conf()
-    problem = build_letter_problem(conf)
+    problem = build_problem(conf)
     run_dir = tmp_path_factory.mktemp("stomp") / "run"
     _, metrics, _ = run_stomp(conf, problem, run_dir, {"seed": conf.seed, "method": "stomp"})
     return conf, problem, run_dir, metrics
@@ -128,7 +128,7 @@ def test_stomp_reduces_the_cost_of_a_colliding_start(tmp_path):
     conf = toy_conf(iterations=30, rollouts=20, noise="correlated")
     conf.logger.figures = False
     conf.logger.tensorboard = False
-    problem = build_letter_problem(conf)
+    problem = build_problem(conf)
     assert float(problem.reward_fn(problem.demo_dist.mean[None]).sum()) < 0
     run_stomp(conf, problem, tmp_path, {})
     h = load_stomp_result(tmp_path / "result.pt")["history"]["cost/obstacle"]
@@ -140,7 +140,7 @@ def test_stomp_reduces_the_cost_of_a_colliding_start(tmp_path):
 
 def test_bad_stomp_parameter_names_the_key_and_writes_nothing(tmp_path):
     conf = toy_conf(rollouts=1)
-    problem = build_letter_problem(conf)
+    problem = build_problem(conf)
     with pytest.raises(UserInputError, match=r"stomp\.rollouts"):
         run_stomp(conf, problem, tmp_path, {})
     assert not (tmp_path / "metrics.json").exists() and not (tmp_path / "result.pt").exists()
@@ -200,7 +200,7 @@ def test_cli_method_stomp_end_to_end(tmp_path):
     conf = toy_conf(iterations=4, rollouts=6)
     conf.seed = 0
     conf.scene.grid_resolution = 48
-    problem = build_letter_problem(conf)
+    problem = build_problem(conf)
     ref = stomp(problem.demo_dist, problem.reward_fn, conf.stomp, torch.Generator().manual_seed(0))
     torch.testing.assert_close(res["trajectory"], ref.trajectory, rtol=0, atol=0)
 

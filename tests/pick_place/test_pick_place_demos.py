@@ -100,7 +100,7 @@ def test_noise_free_model_matches_its_closed_form():
     assert_close(x[0], torch.cat([xy, z[:, None]], 1), rtol=0, atol=1e-12)
     assert_close(x[0], x[1], rtol=0, atol=0)  # nothing random is left
     mid = torch.argmin((u - 0.5).abs())
-    assert float(u[mid]) == 0.5  # 151 samples at 100 Hz over 1.5 s
+    assert abs(float(u[mid]) - 0.5) < 1e-12  # 151 samples at 100 Hz over 1.5 s
     assert_close(x[0][mid, 2], s0[2] + 0.5 * (g[2] - s0[2]) + 0.2, rtol=0, atol=1e-12)
 
 

@@ -13,7 +13,7 @@ from torch_demoopt.scene import Scene
 from torch_demoopt.scene.depth_camera import PinholeCamera, synthetic_scan
 from torch_demoopt.scene.point_cloud import save_point_cloud
 from torch_demoopt.scene.primitives import primitive_from_dict
-from torch_demoopt.tasks import TASKS, build_pick_place_problem
+from torch_demoopt.tasks import build_problem
 
 CONF = str(Path(__file__).resolve().parents[2] / "conf")
 F64 = torch.float64
@@ -46,14 +46,14 @@ def test_default_job_is_pick_place_setting_d_box_4_window_3_of_15():
 
 def test_problem_shapes_goals_and_reward():
     cfg = compose(SMALL)
-    p = TASKS["pick_place"](cfg)
+    p = build_problem(cfg)
     assert p.demos.positions.shape == (9, 15, 3) and p.demos.units == "m"
     assert p.demo_dist.mean.shape == (15, 3) and p.demo_dist.covariance.shape == (45, 45)
     assert_close(p.goals, torch.tensor(cfg.task.boxes, dtype=F64))
     assert p.goal_names == ["box_1", "box_2", "box_3", "box_4", "box_5"]
     assert p.sdf.resolution == (24, 24, 24) and p.sdf.dim == 3
     assert_close(p.sdf.lower, torch.tensor(cfg.scene.grid_lower, dtype=F64))
-    assert TASKS["pick_place"](cfg).sdf is p.sdf  # the same scene is built once per process
+    assert build_problem(cfg).sdf is p.sdf  # the same scene is built once per process
     r = p.reward_fn(p.demos.positions)
     assert r.shape == (9, 15) and (r <= 0).all()
     # the grid field agrees with the exact one at the demos (trilinear error of a coarse grid)
@@ -65,7 +65,7 @@ def test_problem_shapes_goals_and_reward():
 def min_clearance(setting):
     cfg = compose([f"scene=pick_place_{setting}"])
     scene = Scene.from_config(cfg.scene.obstacles, 3, cfg.scene.safety_radius)
-    demos = build_pick_place_problem(compose([f"scene=pick_place_{setting}", *SMALL])).demos
+    demos = build_problem(compose([f"scene=pick_place_{setting}", *SMALL])).demos
     return scene.analytic_sdf(demos.positions).amin(1), demos.names, cfg.scene.safety_radius
 
 
@@ -91,7 +91,7 @@ def test_scene_from_a_synthetic_point_cloud_matches_the_primitives(tmp_path):
         tmp_path / "scan_c.npy", synthetic_scan(prims, cam, torch.Generator().manual_seed(0))
     )
     cfg = compose(["scene=from_point_cloud", f"scene.path={path}", "scene.grid_resolution=48"])
-    p = build_pick_place_problem(cfg)
+    p = build_problem(cfg)
     assert p.scene.is_empty
     exact = Scene(prims, 3, 0.03).analytic_sdf(p.demos.positions)
     err = (p.sdf(p.demos.positions) - exact).abs().max()
@@ -109,7 +109,7 @@ def test_demos_from_a_mocap_file(tmp_path):
         ]
         (tmp_path / f"{n}.csv").write_text("\n".join(rows) + "\n")
     cfg = compose([f"task.demos={tmp_path}", "task.marker=wrist", "task.scale=0.001", *SMALL])
-    p = build_pick_place_problem(cfg)
+    p = build_problem(cfg)
     assert p.demos.positions.shape == (3, 15, 3)
     assert_close(p.demos.positions[:, -1], torch.stack([xk[-1] for xk in x]), rtol=0, atol=1e-9)
 
@@ -137,14 +137,14 @@ def test_bad_settings_fail_clearly(tmp_path, overrides, match):
         save_point_cloud(tmp_path / "x.ply", torch.tensor([[0.0, 0.0, 0.0]], dtype=F64))
         overrides = [o.replace("x.ply", str(tmp_path / "x.ply")) for o in overrides]
     with pytest.raises(UserInputError, match=match):
-        build_pick_place_problem(compose([*overrides, *SMALL]))
+        build_problem(compose([*overrides, *SMALL]))
 
 
 def test_auto_grid_bounds_cover_demos_and_obstacles():
     cfg = compose(
         ["scene.grid_lower=null", "scene.grid_upper=null", "scene.grid_padding=0.01", *SMALL]
     )
-    p = build_pick_place_problem(cfg)
+    p = build_problem(cfg)
     lo, hi = p.scene.bounds_around(p.demos.positions, 0.0)
     assert (p.sdf.lower <= lo - 0.01 + 1e-12).all() and (p.sdf.upper >= hi + 0.01 - 1e-12).all()
 
@@ -183,4 +183,4 @@ def test_consensus_auto_is_global_in_joint_space_and_average_in_task_space():
 
 def test_grid_resolution_zero_is_an_error_not_the_default():
     with pytest.raises(UserInputError, match="resolution"):
-        build_pick_place_problem(compose([*SMALL, "scene.grid_resolution=0"]))
+        build_problem(compose([*SMALL, "scene.grid_resolution=0"]))

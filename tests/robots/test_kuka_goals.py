@@ -195,7 +195,7 @@ def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_both_ends():
     from torch_demoopt.costs.joint_limits import clip_to_limits
     from torch_demoopt.costs.robot_obstacle import robot_collision_free
     from torch_demoopt.promp.pipeline import promp_from_distribution, trajectory_gaussian
-    from torch_demoopt.tasks import TASKS, build_joint_task
+    from torch_demoopt.tasks import build_joint_task, build_problem
     from torch_demoopt.tasks.joint_promp import (
         condition_on_end_effector,
         held_start,
@@ -203,7 +203,7 @@ def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_both_ends():
     )
 
     cfg = _compose(["scene=pick_place_b", "robot=kuka_iiwa14", "space=joint"])
-    jt = build_joint_task(cfg, TASKS[cfg.task.name](cfg))
+    jt = build_joint_task(cfg, build_problem(cfg))
     prob = jt.joint
     goal = jt.goals[3]  # box 4, never demonstrated
     demos = promp_from_distribution(prob.demo_dist_joint, cfg.promp)

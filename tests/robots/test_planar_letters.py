@@ -62,7 +62,7 @@ def _chosen_elbow(shape: str) -> str:
     from cli_helpers import compose
 
     from torch_demoopt.demos import load_lasa
-    from torch_demoopt.tasks import TASKS, build_robot
+    from torch_demoopt.tasks import build_problem, build_robot
 
     center = load_lasa(shape, 41, dtype=F64).positions.mean(0)[15].tolist()
     conf = compose(
@@ -73,7 +73,7 @@ def _chosen_elbow(shape: str) -> str:
             f"scene.obstacles=[{{kind: circle, center: [{center[0]}, {center[1]}], radius: 3}}]",
         ]
     )
-    problem = TASKS["letter"](conf)
+    problem = build_problem(conf)
     setup = build_robot(conf, 2, problem=problem)
     costs = setup.elbow_costs
     assert set(costs) == {"up", "down"} and costs[setup.robot.elbow] <= min(costs.values())

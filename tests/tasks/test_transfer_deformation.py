@@ -73,7 +73,7 @@ def test_kuka_box_1_of_setting_b_is_reached_smoothly_and_clear():
     from torch_demoopt.config.schema import check_choices
     from torch_demoopt.optim.optimize import optimize
     from torch_demoopt.promp.pipeline import trajectory_gaussian
-    from torch_demoopt.tasks import TASKS, build_joint_task
+    from torch_demoopt.tasks import build_joint_task, build_problem
     from torch_demoopt.tasks.joint_promp import joint_promp_stage
 
     conf = compose(
@@ -87,7 +87,7 @@ def test_kuka_box_1_of_setting_b_is_reached_smoothly_and_clear():
         ]
     )
     check_choices(conf)  # resolves window.consensus=auto, as the entry point does
-    jt = build_joint_task(conf, TASKS["pick_place"](conf))
+    jt = build_joint_task(conf, build_problem(conf))
     result = optimize(
         jt.demo_dist,
         jt.reward_fn,

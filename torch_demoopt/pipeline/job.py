@@ -145,17 +145,13 @@ def run(config, run_dir: str | os.PathLike | None = None) -> RunOutput:
         UserInputError: a bad value, missing file or impossible setting (named).
     """
     from torch_demoopt.metrics import compute_metrics, metric_units, obstacle_cost
-    from torch_demoopt.tasks import TASKS
+    from torch_demoopt.tasks import build_problem
     from torch_demoopt.tracking import TensorBoardLogger
 
     conf, config_dict = prepare(config)
     if run_dir is not None:
         run_dir = Path(run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
-    if conf.task.name not in TASKS:
-        raise UserInputError(
-            f"task.name={conf.task.name!r} is unknown; choose one of {list(TASKS)}."
-        )
     baseline = conf.method in ("stomp", "cpmp")
     if baseline and conf.space == "joint":
         raise UserInputError(
@@ -172,7 +168,7 @@ def run(config, run_dir: str | os.PathLike | None = None) -> RunOutput:
         from torch_demoopt.baselines.cpmp import validate as validate_cpmp
 
         validate_cpmp(conf.cpmp)  # before the task is built
-    problem = TASKS[conf.task.name](conf)
+    problem = build_problem(conf)
     if conf.method == "stomp":
         from torch_demoopt.tasks.stomp_run import run_stomp
 

@@ -81,8 +81,8 @@ def run_online(config, run_dir: str | os.PathLike | None = None) -> OnlineOutput
     from torch_demoopt.io import atomic_path, write_json
     from torch_demoopt.pipeline.job import prepare
     from torch_demoopt.promp.pipeline import check_goal_ids, trajectory_gaussian
+    from torch_demoopt.tasks import build_problem
     from torch_demoopt.tasks.online import OnlineOptimizer, moving_obstacle_scenes
-    from torch_demoopt.tasks.pick_place import build_pick_place_problem
     from torch_demoopt.tracking import TensorBoardLogger
 
     conf, config_dict = prepare(config)
@@ -108,7 +108,7 @@ def run_online(config, run_dir: str | os.PathLike | None = None) -> OnlineOutput
         )
     conf.online.validate()
     conf.promp.validate()
-    problem = build_pick_place_problem(conf)
+    problem = build_problem(conf)
     goal_ids = check_goal_ids(conf.promp.condition_on, problem.goals.shape[0])
     eps, weight = conf.scene.safety_radius, conf.scene.obstacle_weight
     static = [dict(o) for o in conf.scene.obstacles]

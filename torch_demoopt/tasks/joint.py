@@ -110,7 +110,7 @@ def build_joint_task(cfg, task_problem, setup: RobotSetup | None = None) -> Join
         cfg: the experiment `Config`. Read: robot.{normalization, limit_margin,
             limit_weight, self_collision_weight, max_ik_residual, min_joint_std},
             scene.{safety_radius, obstacle_weight}, task.regularization, seed.
-        task_problem: what ``TASKS[task.name](cfg)`` returned.
+        task_problem: what ``build_problem(cfg)`` returned.
         setup: the robot; default `build_robot` of `cfg`.
 
     Raises:

@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import torch
 
-from torch_demoopt.config.schema import DEVICES, DTYPES, Config
+from torch_demoopt.config.schema import DEVICES, DTYPES, Config, SceneConfig, TaskConfig
 from torch_demoopt.costs.obstacle import ObstacleReward
 from torch_demoopt.demos import Demonstrations, load_demos, load_lasa
 from torch_demoopt.demos.toy import is_toy_source, load_toy
@@ -84,25 +84,27 @@ def _as_config(cfg) -> Config:
     raise TypeError(f"expected a Config or a composed DictConfig, got {type(cfg).__name__}")
 
 
-def build_letter_problem(cfg) -> LetterProblem:
-    """Build demonstrations, d, scene, reward and distance field from a config.
+def build_letter_problem(
+    task: TaskConfig, scene: SceneConfig, dtype: str = "float64", device: str = "cpu"
+) -> LetterProblem:
+    """Build demonstrations, d, scene, reward and distance field (``task=letter``).
 
     Args:
-        cfg: `torch_demoopt.config.Config` (or the DictConfig Hydra composed from it). Read:
-            task.{shape, demos, points, demo_seed (toy sets), regularization}, scene.*,
-            dtype, device.
+        task: read: shape, demos, points, demo_seed (toy sets), regularization.
+        scene: the obstacles (primitives), safety radius, reward weight, grid settings.
+        dtype: ``"float64"`` or ``"float32"``.
+        device: ``"cpu"``, ``"cuda"`` or ``"auto"``.
 
     Returns:
-        `LetterProblem` (demos, demo_dist, scene, reward_fn, sdf), all in cfg.dtype on
-        cfg.device.
+        `LetterProblem` (demos, demo_dist, scene, reward_fn, sdf), all in `dtype` on
+        `device`.
 
     Raises:
         UserInputError: unknown shape, bad demo file or toy set, demos not 2-D/3-D, bad obstacles,
             bad safety radius / weight / grid settings, unsupported dtype or device.
     """
-    cfg = _as_config(cfg)
-    dtype, device = resolve_dtype(cfg.dtype), resolve_device(cfg.device)
-    task, sc = cfg.task, cfg.scene
+    dtype, device = resolve_dtype(dtype), resolve_device(device)
+    sc = scene
 
     if is_toy_source(task.demos):
         demos = load_toy(task.demos, task.points, task.demo_seed)

@@ -30,7 +30,12 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from torch_demoopt.config.schema import POINT_CLOUD_FILLS, SCENE_SOURCES, Config, SceneConfig
+from torch_demoopt.config.schema import (
+    POINT_CLOUD_FILLS,
+    SCENE_SOURCES,
+    SceneConfig,
+    TaskConfig,
+)
 from torch_demoopt.costs.obstacle import ObstacleReward
 from torch_demoopt.demos import Demonstrations, load_demos
 from torch_demoopt.demos.mocap import load_mocap
@@ -46,7 +51,6 @@ from torch_demoopt.scene import GridSDF, Scene
 from torch_demoopt.scene.scene import check_start_and_goal
 from torch_demoopt.tasks.letter import (
     DEFAULT_GRID_RESOLUTION,
-    _as_config,
     resolve_device,
     resolve_dtype,
 )
@@ -192,8 +196,7 @@ def build_scene(
     return scene, sdf
 
 
-def _load_demos(cfg: Config) -> Demonstrations:
-    task = cfg.task
+def _load_demos(task: TaskConfig) -> Demonstrations:
     start = _vector3(task.start or DEFAULT_START, "task.start")
     boxes = [_vector3(b, f"task.boxes[{i}]") for i, b in enumerate(task.boxes or DEFAULT_BOXES)]
     if task.demos:
@@ -218,35 +221,39 @@ def _load_demos(cfg: Config) -> Demonstrations:
     )
 
 
-def build_pick_place_problem(cfg) -> PickPlaceProblem:
-    """Build demonstrations, d, scene, reward, distance field and goals from a config.
+def build_pick_place_problem(
+    task: TaskConfig, scene: SceneConfig, dtype: str = "float64", device: str = "cpu"
+) -> PickPlaceProblem:
+    """Build demonstrations, d, scene, reward, distance field and goals (``task=pick_place``).
 
     Args:
-        cfg: `torch_demoopt.config.Config` (or the DictConfig Hydra composed from it). Read:
-            task.{demos, points, start, boxes, demo_boxes, demos_per_box, demo_seed, rate,
-            marker, scale, regularization}, scene.*, dtype, device.
+        task: read: demos, points, start, boxes, demo_boxes, demos_per_box, demo_seed, rate,
+            marker, scale, regularization.
+        scene: primitives or a mesh / point-cloud file, safety radius, weight, grid.
+        dtype: ``"float64"`` or ``"float32"``.
+        device: ``"cpu"``, ``"cuda"`` or ``"auto"``.
 
     Returns:
-        `PickPlaceProblem`, all tensors in cfg.dtype on cfg.device.
+        `PickPlaceProblem`, all tensors in `dtype` on `device`.
 
     Raises:
         UserInputError: bad demo file, demos not 3-D, bad boxes, bad scene (obstacles,
             file, grid), unsupported dtype or device.
     """
-    cfg = _as_config(cfg)
-    dtype, device = resolve_dtype(cfg.dtype), resolve_device(cfg.device)
-    demos = _load_demos(cfg)
+    dtype, device = resolve_dtype(dtype), resolve_device(device)
+    demos = _load_demos(task)
     if demos.D != 3:
         raise UserInputError(
             f"{demos.source}: the pick_place task needs x, y, z positions, but the "
             f"demonstrations have D = {demos.D} degrees of freedom."
         )
     demos = demos.to(dtype=dtype, device=device)
-    demo_dist = fit_trajectory_gaussian(demos.positions, cfg.task.regularization)
-    boxes = [_vector3(b, f"task.boxes[{i}]") for i, b in enumerate(cfg.task.boxes or DEFAULT_BOXES)]
+    demo_dist = fit_trajectory_gaussian(demos.positions, task.regularization)
+    boxes = [_vector3(b, f"task.boxes[{i}]") for i, b in enumerate(task.boxes or DEFAULT_BOXES)]
     goals = torch.tensor(boxes, dtype=dtype, device=device)  # (B, 3)
-    scene, sdf = build_scene(cfg.scene, demos.positions, dtype, device)
+    sc = scene
+    scene, sdf = build_scene(sc, demos.positions, dtype, device)
     check_start_and_goal(sdf, demos.positions, "m")
-    reward_fn = ObstacleReward(sdf, cfg.scene.safety_radius, cfg.scene.obstacle_weight)
+    reward_fn = ObstacleReward(sdf, sc.safety_radius, sc.obstacle_weight)
     names = [f"box_{i + 1}" for i in range(len(boxes))]
     return PickPlaceProblem(demos, demo_dist, scene, reward_fn, sdf, goals, names)
