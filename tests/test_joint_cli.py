@@ -84,7 +84,7 @@ def pk_flange(q):
 @pytest.fixture(scope="module")
 def letter_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("joint_letter") / "run"
-    proc = run_cli([*LETTER, f"hydra.run.dir={run_dir}"], run_dir.parent)
+    proc = run_job([*LETTER, f"hydra.run.dir={run_dir}"], run_dir.parent)
     assert proc.returncode == 0, proc.stderr
     return run_dir
 
@@ -266,7 +266,7 @@ def test_kuka_joint_trajectories_reach_the_demos_by_pytorch_kinematics(kuka_run)
 
 def test_task_space_with_urdf_robot_adds_ik_metrics(tmp_path):
     run_dir = tmp_path / "run"
-    proc = run_cli(
+    proc = run_job(
         [
             *PICK,
             "robot=urdf",

@@ -72,7 +72,7 @@ def test_scene_from_a_point_cloud_runs_end_to_end(tmp_path):
         tmp_path / "scan.npy", synthetic_scan([table, wall], PinholeCamera(width=160, height=120))
     )
     run_dir = tmp_path / "run"
-    proc = run_cli(
+    proc = run_job(
         [
             *TINY,
             "scene=from_point_cloud",
