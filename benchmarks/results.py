@@ -140,7 +140,7 @@ def summary_rows() -> list[list[str]]:
                 _span([r["kl_to_demos"] for r in k.values()], "{:.0f}"),
                 _span([r["jerk_ratio"] for r in k.values()]) + " (joints)",
                 _span([r.get("variance_ratio_distant") for r in k.values()]),
-                _span([r["optimize_seconds"] for r in k.values()], "{:.0f}") + " s",
+                _span([r["optimize_seconds"] for r in k.values()], "{:.0f}") + " s (optimisation)",
                 "`joint_space.md`",
             ]
         )
