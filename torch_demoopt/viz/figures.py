@@ -757,9 +757,15 @@ def plot_views(
     except (NotImplementedError, ValueError):  # older matplotlib
         pass
     view.view_init(elev=28, azim=-60)
-    top.legend(fontsize="x-small", loc="upper right")
+    # below the axes: inside, it hid either the start or a goal
+    top.legend(fontsize="x-small", loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     if title is None:
-        what = ", ".join(samples) or "paths"
+        names = list(samples)
+        prefix = "ProMP conditioned on "
+        if len(names) > 2 and all(n.startswith(prefix) for n in names):
+            what = "ProMPs conditioned on " + ", ".join(n[len(prefix) :] for n in names)
+        else:
+            what = ", ".join(names) or "paths"
         title = f"{what}: demonstrations red, optimised mean green, goals x"
     fig.suptitle(title)
     return fig
