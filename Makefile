@@ -11,8 +11,8 @@ TORCH_INDEX ?=
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	# torch first, pinned, so nothing pulls a CUDA build: on this project's machines pip
-	# finds the CPU wheel on local disk; elsewhere set TORCH_INDEX (README, Quick start)
+	# torch first, pinned, so nothing pulls a CUDA build: where pip would fetch the CUDA
+	# wheel for the pin, set TORCH_INDEX to the CPU index (README, Quick start)
 	$(BIN)/python -m pip install --quiet torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	# the versions CI was green with (constraints.txt), not whatever is newest today
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[lasa,test,launchers]"

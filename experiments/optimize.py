@@ -55,6 +55,9 @@ def main(cfg: DictConfig) -> None:
     if metrics is None:  # failed inside a sweep: recorded in its folder, the sweep goes on
         return
     log.info("%s -> %s", ", ".join(f"{k}={metrics.get(k)}" for k in SUMMARY), run_dir)
+    first = [n for n in ("samples.png", "views.png", "ee_paths.png") if (run_dir / n).is_file()]
+    if first:  # what to look at (README, "What you get")
+        log.info("open %s first; metrics.json has the numbers and their units", " and ".join(first))
 
 
 if __name__ == "__main__":
