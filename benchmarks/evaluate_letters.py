@@ -125,9 +125,6 @@ def zero_reward(x: torch.Tensor) -> torch.Tensor:
 
 
 # -------------------------------------------------------------------- metrics
-# the library's definitions (torch_demoopt/metrics.py), under the names the benchmarks use
-far_mask = far_steps  # (T,) bool: steps more than 2 * length from every near step
-squared_jerk = mean_squared_jerk  # (N, T, D) -> () mean squared third difference
 
 
 def _ratio_over(final: TrajectoryGaussian, demos: TrajectoryGaussian, mask: torch.Tensor):
@@ -149,7 +146,7 @@ def evaluate(
         x = final.sample(N_METRIC_SAMPLES, generator)  # (n, T, D)
         d = sdf(x)  # (n, T)
         near = sdf(demos.mean) <= safety_radius  # (T,)
-        far = far_mask(near, window_size)
+        far = far_steps(near, window_size)
         y = demos.sample(N_METRIC_SAMPLES, generator)
         return {
             "collision_free_rate": float((d > 0).all(-1).double().mean()),
@@ -157,10 +154,10 @@ def evaluate(
             "kl_to_demos": float(final.kl(demos)),
             "variance_ratio_far": _ratio_over(final, demos, far),
             "far_steps": int(far.sum()),
-            "var_ratio_far_S3": _ratio_over(final, demos, far_mask(near, REFERENCE_S)),
+            "var_ratio_far_S3": _ratio_over(final, demos, far_steps(near, REFERENCE_S)),
             "var_ratio_all": _ratio_over(final, demos, torch.ones_like(far)),
             "mean_max_deviation": float((final.mean - demos.mean).norm(dim=-1).amax()),
-            "jerk_ratio": float(squared_jerk(x) / squared_jerk(y)),
+            "jerk_ratio": float(mean_squared_jerk(x) / mean_squared_jerk(y)),
         }
 
 

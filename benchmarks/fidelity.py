@@ -37,12 +37,12 @@ from evaluate_letters import (
     machine_info,
     markdown_table,
     source_fingerprint,
-    squared_jerk,
 )
 
 from torch_demoopt.baselines.cpmp import constrained_promp
 from torch_demoopt.costs.obstacle import ObstacleReward
 from torch_demoopt.distributions.fit import fit_trajectory_gaussian
+from torch_demoopt.metrics import mean_squared_jerk
 from torch_demoopt.optim.optimize import OptimizerConfig, WindowConfig, optimize
 from torch_demoopt.scene import GridSDF, Sphere
 
@@ -70,7 +70,7 @@ def measure(q, d, sdf, positions, radius: float, seconds: float) -> dict:
         row = {
             "free": float((sdf(x) > 0).all(-1).double().mean()),
             "kl": float(q.kl(d)),
-            "jerk": float(squared_jerk(x) / squared_jerk(y)),
+            "jerk": float(mean_squared_jerk(x) / mean_squared_jerk(y)),
             "var_far4": over(clearance > 4 * radius),
             "var_distant": over(clearance > DISTANT * extent),
             "var_all": float(ratio.mean()),

@@ -81,7 +81,7 @@ def summary_rows() -> list[list[str]]:
         rows.append(
             [
                 f"{len(ours)} LASA letters, obstacle on the demo mean",
-                f"min {_span([min(r['free'] for r in ours)], '{:.3f}')}",
+                f"min {min(r['free'] for r in ours):.3f}",
                 _span([r["kl"] for r in ours], "{:.0f}"),
                 _span([r["jerk"] for r in ours]),
                 f"median {_median([r['var_distant'] for r in ours], '{:.3f}')}",
@@ -109,7 +109,7 @@ def summary_rows() -> list[list[str]]:
         rows.append(
             [
                 "pick-and-place B-D, task space",
-                f"min {_span([min(r['collision_free'] for r in opt)], '{:.3f}')}",
+                f"min {min(r['collision_free'] for r in opt):.3f}",
                 _span([r["kl_to_demos"] for r in opt], "{:.1f}"),
                 _span([r["jerk_ratio"] for r in opt]),
                 _span([r["variance_kept"] for r in opt]) + " (all steps)",

@@ -146,9 +146,6 @@ def build_scene(positions: torch.Tensor, demos: TrajectoryGaussian, fraction: fl
 
 
 # --------------------------------------------------------------------- metrics
-squared_jerk = mean_squared_jerk  # the library's definition (torch_demoopt/metrics.py)
-
-
 def _ratio(q: TrajectoryGaussian, d: TrajectoryGaussian, mask: torch.Tensor):
     if not bool(mask.any()):
         return None
@@ -167,7 +164,7 @@ def distribution_metrics(q, d, sdf, masks, jerk_d: float) -> dict:
         return {
             "collision_free": float((sdf(x) > 0).all(-1).double().mean()),
             "kl": float(q.kl(d)),
-            "jerk_ratio": float(squared_jerk(x)) / jerk_d,
+            "jerk_ratio": float(mean_squared_jerk(x)) / jerk_d,
             "var_far4": _ratio(q, d, masks["far4"]),
             "var_distant": _ratio(q, d, masks["distant"]),
             "max_mean_deviation": float((q.mean - d.mean).norm(dim=-1).amax()),
@@ -178,7 +175,7 @@ def trajectory_metrics(traj: torch.Tensor, sdf, jerk_d: float) -> dict:
     with torch.no_grad():
         return {
             "collision_free": float(bool((sdf(traj) > 0).all())),
-            "jerk_ratio": float(squared_jerk(traj[None])) / jerk_d,
+            "jerk_ratio": float(mean_squared_jerk(traj[None])) / jerk_d,
         }
 
 
@@ -283,7 +280,7 @@ def run(shapes, methods, limit, stomp_shapes, out_json: Path, meta: dict) -> lis
             row["distant_steps"] = int(masks["distant"].sum())
             with torch.no_grad():
                 y = d.sample(N_METRIC_SAMPLES, torch.Generator().manual_seed(METRIC_SEED_D))
-                jerk_d = float(squared_jerk(y))
+                jerk_d = float(mean_squared_jerk(y))
             for method in methods:
                 if method == "stomp" and stomp_shapes is not None and shape not in stomp_shapes:
                     continue

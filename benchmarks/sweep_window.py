@@ -30,13 +30,13 @@ from evaluate_letters import (  # noqa: E402  (sibling script, shared scene + me
     REFERENCE_S,
     SEED,
     evaluate,
-    far_mask,
     letter_scene,
     machine_info,
     markdown_table,
     source_fingerprint,
 )
 
+from torch_demoopt.metrics import far_steps
 from torch_demoopt.optim.optimize import (
     MergeConfig,
     OptimizerConfig,
@@ -106,7 +106,7 @@ def main() -> None:
         ("iterations", "it"),
         ("seconds", "time [s]"),
     ]
-    ref_far = far_mask(near, REFERENCE_S)
+    ref_far = far_steps(near, REFERENCE_S)
     text = (
         "\n".join(
             [

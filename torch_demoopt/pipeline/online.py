@@ -163,13 +163,14 @@ def run_online(config, run_dir: str | os.PathLike | None = None) -> OnlineOutput
             means.append(up.distribution.mean)
             covs.append(up.distribution.covariance)
             centers.append(torch.tensor(center, dtype=torch.float64))
-            if conf.logger.figures:
+            if conf.logger.figures and run_dir is not None:  # the frames of online.gif
+                served_promp = trajectory_gaussian(up.promp, T)
                 frames.append(
                     {
                         "center": torch.tensor(center),
                         "radius": radius,
-                        "mean": trajectory_gaussian(up.promp, T).mean,
-                        "samples": trajectory_gaussian(up.promp, T).sample(20, fig_gen),
+                        "mean": served_promp.mean,
+                        "samples": served_promp.sample(20, fig_gen),
                         "title": f"t = {t:.1f} s: {1e3 * up.seconds:.0f} ms, "
                         f"{up.reoptimized}/{up.windows} windows, "
                         f"collision-free {up.collision_free:.3f}",

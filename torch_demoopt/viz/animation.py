@@ -10,8 +10,9 @@ per time step, with the end-effector trace so far, the demonstrations and the ob
   vertices along the view axis; from the top shaded by their height), so primitive, mesh
   and point-cloud scenes look alike.
 
-`save_gif` writes an animation with matplotlib's `PillowWriter` (Pillow comes with
-matplotlib), atomically: to a temporary ``.gif`` next to the target, then renamed.
+`save_gif` writes an animation as GIF with Pillow (it comes with matplotlib), redrawing
+only what changes per frame (`Frames`), atomically: to a temporary ``.gif`` next to the
+target, then renamed.
 Everything is built on `matplotlib.figure.Figure` (Agg canvas, no pyplot state).
 """
 
@@ -24,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from matplotlib.animation import AbstractMovieWriter, FuncAnimation
+from matplotlib.animation import FuncAnimation, PillowWriter
 from torch import Tensor
 
 from torch_demoopt.viz.figures import _figure, _np, _occupancy, draw_obstacles
@@ -224,40 +225,10 @@ def freeze_layout(fig) -> None:
     fig.set_layout_engine("none")
 
 
-class _GifWriter(AbstractMovieWriter):
-    """GIF frames taken from the canvas the animation has just drawn: `Animation.save`
-    draws every frame once itself, so a writer that renders it again (PillowWriter's
-    ``savefig``) pays twice. The figure is drawn at the writer's dpi while saving."""
-
-    def setup(self, fig, outfile, dpi=None):
-        super().setup(fig, outfile, dpi)
-        self._dpi_before = fig.dpi
-        fig.set_dpi(self.dpi)
-        self._frames = []
-
-    def grab_frame(self, **savefig_kwargs):
-        from PIL import Image
-
-        canvas = self.fig.canvas
-        w, h = canvas.get_width_height(physical=True)
-        rgba = bytes(canvas.buffer_rgba())
-        self._frames.append(Image.frombuffer("RGBA", (w, h), rgba, "raw", "RGBA", 0, 1))
-
-    def finish(self):
-        self.fig.set_dpi(self._dpi_before)
-        if not self._frames:
-            raise ValueError("an animation without frames cannot be written as GIF")
-        self._frames[0].save(
-            self.outfile,
-            save_all=True,
-            append_images=self._frames[1:],
-            duration=int(1000 / self.fps),
-            loop=0,
-        )
-
-
 def save_gif(anim: FuncAnimation, path: str | os.PathLike, fps: float = 8.0, dpi: int = 80) -> Path:
-    """Write an animation as GIF (PillowWriter), atomically.
+    """Write an animation as GIF, atomically: by redrawing only what changes per frame when
+    it carries a `Frames` spec (`animate_arm`, `viz.online.animate_online`), else with
+    matplotlib's PillowWriter.
 
     Args:
         anim: e.g. from `animate_arm`.
@@ -274,8 +245,8 @@ def save_gif(anim: FuncAnimation, path: str | os.PathLike, fps: float = 8.0, dpi
     tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}.tmp.gif")
     try:
         spec = getattr(anim, "frames_spec", None)
-        if spec is None:
-            anim.save(str(tmp), writer=_GifWriter(fps=fps), dpi=dpi)
+        if spec is None:  # any other animation: matplotlib's own writer
+            anim.save(str(tmp), writer=PillowWriter(fps=fps), dpi=dpi)
         else:
             frames = _blitted_frames(spec, dpi)
             frames[0].save(

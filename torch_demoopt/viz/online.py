@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 from torch import Tensor
 
-from torch_demoopt.viz.animation import freeze_layout
+from torch_demoopt.viz.animation import Frames, freeze_layout
 from torch_demoopt.viz.figures import _figure, _np
 
 __all__ = ["animate_online", "plot_online"]
@@ -142,4 +142,6 @@ def animate_online(
         return out
 
     freeze_layout(fig)
-    return FuncAnimation(fig, draw, frames=len(frames), interval=1000.0 / fps, blit=False)
+    anim = FuncAnimation(fig, draw, frames=len(frames), interval=1000.0 / fps, blit=False)
+    anim.frames_spec = Frames(fig, draw, len(frames))  # what save_gif draws quickly
+    return anim
