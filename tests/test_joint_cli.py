@@ -168,8 +168,15 @@ def test_planar_result_maps_back_through_closed_form_fk(letter_run):
 @pytest.fixture(scope="module")
 def kuka_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("joint_kuka") / "run"
-    # the refinement runs (2 of its 30 iterations): what it does is tested in test_kuka_goals
-    args = [*PICK, "robot=kuka_iiwa14", "space=joint", "robot.refine_iterations=2"]
+    # the refinement runs (2 of its 30 iterations): what it does is tested in test_kuka_goals;
+    # a goal switch from box 2 to box 4 (promp.blend) adds box 2 to the conditioned boxes
+    args = [
+        *PICK,
+        "robot=kuka_iiwa14",
+        "space=joint",
+        "robot.refine_iterations=2",
+        "promp.blend={from: 2, to: 4}",
+    ]
     proc = run_cli([*args, f"hydra.run.dir={run_dir}"], run_dir.parent)
     assert proc.returncode == 0, proc.stderr
     return run_dir
@@ -177,11 +184,11 @@ def kuka_run(tmp_path_factory):
 
 def test_kuka_joint_space_metrics_and_conditioning(kuka_run):
     m = read_metrics(kuka_run)
-    assert tuple(m) == (*JOINT_METRIC_KEYS, "conditioned", "units")
+    assert tuple(m) == (*JOINT_METRIC_KEYS, "conditioned", "blend", "units")
     assert m["iterations"] == 2
     assert m["ik_max_error"] < 1e-5
     assert 0.0 <= m["collision_free_rate"] <= m["ee_collision_free_rate"] <= 1.0
-    assert list(m["conditioned"]) == ["box_4"]
+    assert list(m["conditioned"]) == ["box_4", "box_2"]
     box = m["conditioned"]["box_4"]
     assert tuple(box) == JOINT_CONDITIONED_KEYS
     # conditioned on the end effector reaching box 4 with a 1 mm observation
@@ -194,6 +201,20 @@ def test_kuka_joint_space_metrics_and_conditioning(kuka_run):
     assert box["reachable"] in (True, False) and box["best_clearance"] is not None
     assert box["ee_start_error"] < 0.01  # [m]: the start is held at the grasp
     assert box["refined"] in (True, False)  # re-optimised only when its samples collide
+
+
+def test_kuka_goal_switch_keeps_the_whole_arm_metrics_and_both_ends(kuka_run):
+    """promp.blend in joint space: the blend of the joint-space ProMPs conditioned on boxes
+    2 and 4, measured like them (whole arm, the hand at box 4 and at the grasp)."""
+    m = read_metrics(kuka_run)["blend"]
+    assert (m["from"], m["to"], m["at"], m["width"]) == (2, 4, 0.5, 0.2)
+    assert set(JOINT_CONDITIONED_KEYS) | {"max_step_ratio"} <= set(m)
+    assert m["ee_goal_error"] < 0.01 and m["ee_start_error"] < 0.01  # [m]
+    assert 0.0 <= m["collision_free_rate"] <= 1.0 and 0.0 <= m["joint_limit_rate"] <= 1.0
+    assert 0.0 < m["max_step_ratio"] < 1.5
+    assert (kuka_run / "blend.png").read_bytes()[:4] == b"\x89PNG"
+    raw = torch.load(kuka_run / "result.pt", weights_only=True)
+    assert set(raw["extra"]["promp"]["blended"]) == {"box_2_to_box_4"}
 
 
 def test_a_box_out_of_reach_is_said_and_marked(tmp_path):

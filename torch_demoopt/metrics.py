@@ -53,6 +53,12 @@ the same goal, d_g, both as trajectory Gaussians at the T steps (eq. 2.15, with 
 - ``end_std``: sqrt of the trace of p_g's covariance at z_g [world units], the remaining
   spread at the goal.
 
+A goal switch (``promp.blend``, ``metrics.json["blend"]``, `combined_metrics`): the same keys
+for the blend of the ProMPs conditioned on two boxes (p_g: the blend, d_g: the same blend of
+the demos' conditioned ProMPs, g: the box it switches to), plus ``max_step_ratio``: the
+largest step of the blend's mean over the largest step of the two blended means (a jump at
+the switch shows as a ratio well above 1). `combined_metrics` takes any combined primitive.
+
 Joint space (``space=joint``, `joint_metrics`, keys `JOINT_METRIC_KEYS`): q is the final
 distribution in joint angles [rad] (the optimiser's normalised one mapped back, exact),
 d the demos' joint-space distribution (IK of the demos), d_x the task-space one; samples
@@ -113,7 +119,7 @@ the whole arm following the IK'd mean is collision-free, else 0.0).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import Tensor
@@ -241,6 +247,7 @@ _UNITS = {
     "variance_ratio_far": "ratio",
     "variance_ratio_distant": "ratio",
     "jerk_ratio": "ratio",
+    "max_step_ratio": "ratio",
     "ee_mean_max_deviation": "world",
     "ee_variance_ratio_far": "ratio",
     "ee_variance_ratio_distant": "ratio",
@@ -294,6 +301,8 @@ def metric_units(metrics: dict, world_unit: str, joint: bool = False) -> dict:
         cond.update({k: unit(k) for k in m if unit(k) is not None})
     if cond:
         out["conditioned"] = cond
+    if isinstance(metrics.get("blend"), dict):
+        out["blend"] = {k: unit(k) for k in metrics["blend"] if unit(k) is not None}
     return out
 
 
@@ -582,6 +591,42 @@ def conditioned_metrics(
     if notes:
         res["notes"] = notes
     return res
+
+
+def mean_max_step(promp, T: int) -> float:  # noqa: N803
+    """Largest step ||m_{t+1} - m_t|| of a ProMP's mean at T linear phases [world units]."""
+    from torch_demoopt.promp.basis import linear_phase
+
+    z = linear_phase(T, dtype=promp.dtype, device=promp.device)
+    mean, _ = promp.marginals(z)
+    return float(mean.diff(dim=0).norm(dim=-1).max())
+
+
+def combined_metrics(
+    combined,
+    reference,
+    goal: Tensor,
+    sdf: Callable[[Tensor], Tensor],
+    safety_radius: float,
+    T: int,  # noqa: N803
+    generator: torch.Generator | None = None,
+    n_samples: int = 1000,
+    parts: Sequence = (),
+) -> dict:
+    """`conditioned_metrics` of any combined primitive (a blend, a product, a sequence,
+    promp/operations.py) with its goal at the end, plus ``max_step_ratio``: the largest step
+    of its mean over the largest step of the `parts`' means at the same T phases (a jump
+    where it switches shows as a ratio well above 1; null without parts).
+    """
+    out = conditioned_metrics(
+        combined, reference, goal, sdf, safety_radius, T, generator, n_samples
+    )
+    if parts:
+        base = max(mean_max_step(p, T) for p in parts)
+        out["max_step_ratio"] = mean_max_step(combined, T) / base if base > 0 else None
+    else:
+        out["max_step_ratio"] = None
+    return out
 
 
 # ------------------------------------------------------------------------ robots

@@ -14,3 +14,5 @@ condition_on: [4]       # box numbers (1-based); box 4 was never demonstrated
 observation_std: 0.001  # [m], std of the end-point observation
 phase: 1.0              # 1.0 = end point
 samples: 1000           # samples per conditioned ProMP for its metrics
+blend: null             # a goal switch, e.g. {from: 2, to: 4, at: 0.5, width: 0.2}: the ProMP
+                        # conditioned on box 2 blended into the one on box 4 around phase 0.5

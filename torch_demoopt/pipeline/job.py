@@ -131,6 +131,30 @@ def prepare(cfg) -> tuple[Any, dict]:
     return conf, config_dict
 
 
+def _check_promp_stage(conf, problem) -> None:
+    """The ProMP stage's settings against the task: goals that exist, and a goal switch
+    (``promp.blend``) only where the stage runs."""
+    from torch_demoopt.promp.pipeline import blend_settings, check_goal_ids
+
+    goals = getattr(problem, "goals", None)
+    if conf.promp.blend and (goals is None or not conf.promp.enabled):
+        why = "this task has no goals" if goals is None else "promp.enabled=false"
+        raise UserInputError(
+            f"promp.blend switches between boxes of the ProMP stage, which does not run here "
+            f"({why}); use task=pick_place with the stage on, or drop promp.blend."
+        )
+    if goals is None or not conf.promp.enabled:
+        return
+    conf.promp.validate()
+    check_goal_ids(conf.promp.condition_on, goals.shape[0])
+    if conf.promp.blend:
+        settings = blend_settings(conf.promp.blend)
+        try:
+            check_goal_ids([settings["from"], settings["to"]], goals.shape[0])
+        except UserInputError as err:
+            raise UserInputError(f"promp.blend: {err}") from None
+
+
 def run(config, run_dir: str | os.PathLike | None = None) -> RunOutput:
     """Run one job: the task's problem, the optimisation, metrics, ProMP stage, figures.
 
@@ -187,13 +211,9 @@ def run(config, run_dir: str | os.PathLike | None = None) -> RunOutput:
                 setup.elbow_costs["up"],
                 setup.elbow_costs["down"],
             )
+    _check_promp_stage(conf, problem)  # fail before the optimisation, not after it
     if conf.space == "joint":
         return run_joint(conf, problem, setup, run_dir, config_dict)
-    if getattr(problem, "goals", None) is not None and conf.promp.enabled:
-        from torch_demoopt.promp.pipeline import check_goal_ids
-
-        conf.promp.validate()  # fail before the optimisation, not after it
-        check_goal_ids(conf.promp.condition_on, problem.goals.shape[0])
     sdf, eps = problem.sdf, conf.scene.safety_radius
     device = problem.demo_dist.mean.device
     T = problem.demo_dist.T  # noqa: N806
@@ -388,12 +408,7 @@ def run_joint(conf, task_problem, setup, run_dir: Path | None, config_dict: dict
 
     jt = build_joint_task(conf, task_problem, setup)
     prob = jt.joint
-    goals = jt.goals
-    if goals is not None and conf.promp.enabled:
-        from torch_demoopt.promp.pipeline import check_goal_ids
-
-        conf.promp.validate()
-        check_goal_ids(conf.promp.condition_on, goals.shape[0])
+    goals = jt.goals  # the task's, checked by `_check_promp_stage`
     eps = float(prob.obstacle_reward.safety_radius)  # robot.safety_radius or the scene's
     device = prob.demo_dist.mean.device
     T = prob.demo_dist.T  # noqa: N806
@@ -502,6 +517,13 @@ def joint_promp_stage(conf, jt, result, metrics: dict, tb, device):
                 key,
             )
     _record_conditioned(metrics, cond, stage, tb, "joint-space conditioning", _joint_summary)
+    if conf.promp.blend:
+        from torch_demoopt.promp.pipeline import blend_settings
+        from torch_demoopt.tasks.joint_promp import joint_blend
+
+        settings = blend_settings(conf.promp.blend)
+        m = joint_blend(jt.joint, stage, settings, result.final.T, g, conf.promp.samples)
+        _record_blend(metrics, m, tb, f"{settings['at']:g}")
     return stage
 
 
@@ -553,7 +575,51 @@ def promp_stage(conf, problem, result, metrics: dict, tb, device):
         )
         _log_findings(cond[key], key)
     _record_conditioned(metrics, cond, stage, tb, "conditioning", _task_summary)
+    if stage.blend is not None:
+        _record_blend(
+            metrics, _task_blend(conf, problem, stage, T, g), tb, f"{stage.blend['at']:g}"
+        )
     return stage
+
+
+def _task_blend(conf, problem, stage, T: int, g) -> dict:  # noqa: N803
+    """metrics.json ``blend`` of a task-space goal switch: the settings and
+    `metrics.combined_metrics` of the blend against the demos' blend."""
+    from torch_demoopt.metrics import combined_metrics
+    from torch_demoopt.promp.pipeline import goal_key
+
+    ((key, blended),) = stage.blended.items()
+    settings = stage.blend
+    parts = [stage.conditioned[goal_key(settings[k])] for k in ("from", "to")]
+    m = combined_metrics(
+        blended,
+        stage.demos_blended[key],
+        stage.goals[goal_key(settings["to"])],
+        problem.sdf,
+        conf.scene.safety_radius,
+        T,
+        g,
+        conf.promp.samples,
+        parts,
+    )
+    return {**settings, **m}
+
+
+def _record_blend(metrics: dict, m: dict, tb, at: str) -> None:
+    """``metrics["blend"]`` = m, its numbers to TensorBoard (``blend/...``), one log line."""
+    _log_findings(m, "blend")
+    metrics["blend"] = m
+    tb.log_scalars(0, {f"blend/{k}": v for k, v in m.items() if isinstance(v, float)})
+    error = m.get("goal_error", m.get("ee_goal_error"))
+    log.info(
+        "blend box %s -> box %s at phase %s: collision_free=%s, goal_error=%s m, max_step_ratio=%s",
+        m["from"],
+        m["to"],
+        at,
+        m["collision_free_rate"],
+        None if error is None else f"{error:.2g}",
+        None if m["max_step_ratio"] is None else f"{m['max_step_ratio']:.2f}",
+    )
 
 
 def _flat_conditioned(metrics: dict) -> dict:

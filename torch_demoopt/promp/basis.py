@@ -39,6 +39,7 @@ from torch_demoopt.errors import UserInputError
 __all__ = [
     "Basis",
     "GaussianBasis",
+    "SequenceBasis",
     "VonMisesBasis",
     "basis_from_state_dict",
     "linear_phase",
@@ -252,12 +253,77 @@ class VonMisesBasis(Basis):
         return f"VonMisesBasis(n_basis={self.n_basis}, width={self.width:.6g})"
 
 
+class SequenceBasis(Basis):
+    """Two stroke bases one after the other: ``first`` over ``z in [0, split)``, ``second``
+    over ``[split, 1]`` (a sequence of two primitives, `promp.operations.sequence`).
+
+    ``phi(z) = [phi_first(z / split), 0]`` before the split and
+    ``[0, phi_second((z - split) / (1 - split))]`` from it on, so ``J = J_1 + J_2`` and the
+    weights of a DoF are the first primitive's followed by the second's. The derivative
+    carries the inner phases' speeds ``1 / split`` and ``1 / (1 - split)``. Its centres (for
+    activations) are the parts' centres mapped the same way.
+
+    Args:
+        first, second: the parts, Gaussian or sequence bases (not rhythmic).
+        split: the phase where the second part starts, in (0, 1) [-].
+    """
+
+    def __init__(self, first: Basis, second: Basis, split: float):
+        where = "SequenceBasis"
+        for name, part in (("first", first), ("second", second)):
+            if not isinstance(part, Basis) or isinstance(part, VonMisesBasis):
+                raise UserInputError(
+                    f"{where}: {name} must be a stroke basis (GaussianBasis or SequenceBasis), "
+                    f"got {type(part).__name__}; a rhythmic primitive has no end to continue from."
+                )
+        split = _positive_float(split, "split", where)
+        if not split < 1.0:
+            raise UserInputError(f"{where}: split must lie in (0, 1), got {split!r}.")
+        self.first, self.second, self.split = first, second, split
+        self.n_basis = first.n_basis + second.n_basis
+        self._centres = torch.cat([first.centres * split, split + second.centres * (1.0 - split)])
+
+    def _parts(self, z: Tensor, derivative: bool) -> Tensor:
+        z = _check_phase(z, "SequenceBasis")
+        r = self.split
+        late = z >= r
+        z1 = (z / r).clamp(max=1.0)
+        z2 = ((z - r) / (1.0 - r)).clamp(min=0.0)
+        if derivative:
+            a, b = self.first.derivative(z1) / r, self.second.derivative(z2) / (1.0 - r)
+        else:
+            a, b = self.first(z1), self.second(z2)
+        return torch.cat([a * ~late[:, None], b * late[:, None]], dim=-1)
+
+    def __call__(self, z: Tensor) -> Tensor:
+        return self._parts(z, derivative=False)
+
+    def derivative(self, z: Tensor) -> Tensor:
+        return self._parts(z, derivative=True)
+
+    def state_dict(self) -> dict:
+        return {
+            "kind": "sequence",
+            "n_basis": self.n_basis,
+            "first": self.first.state_dict(),
+            "second": self.second.state_dict(),
+            "split": float(self.split),
+        }
+
+    def __hash__(self) -> int:
+        return hash(repr(self.state_dict()))
+
+    def __repr__(self) -> str:
+        return f"SequenceBasis({self.first!r}, {self.second!r}, split={self.split:.6g})"
+
+
 def basis_from_state_dict(d: dict) -> Basis:
     """Rebuild a basis from ``Basis.state_dict()``.
 
     Args:
-        d: dict with ``kind`` ("gaussian" or "von_mises"), ``n_basis``, ``width`` and, for
-            the Gaussian basis, ``margin``.
+        d: dict with ``kind`` ("gaussian", "von_mises" or "sequence"), ``n_basis``,
+            ``width`` and, for the Gaussian basis, ``margin`` (a sequence: ``first``,
+            ``second``, ``split``).
     """
     where = "basis_from_state_dict"
     if not isinstance(d, dict) or "kind" not in d:
@@ -271,10 +337,14 @@ def basis_from_state_dict(d: dict) -> Basis:
             return GaussianBasis(int(d["n_basis"]), width=d["width"], margin=d["margin"])
         if kind == "von_mises":
             return VonMisesBasis(int(d["n_basis"]), width=d["width"])
+        if kind == "sequence":
+            return SequenceBasis(
+                basis_from_state_dict(d["first"]), basis_from_state_dict(d["second"]), d["split"]
+            )
     except KeyError as err:
         raise UserInputError(
             f"{where}: basis state dict of kind {kind!r} lacks key {err.args[0]!r}."
         ) from None
     raise UserInputError(
-        f"{where}: unknown basis kind {kind!r}; expected 'gaussian' or 'von_mises'."
+        f"{where}: unknown basis kind {kind!r}; expected 'gaussian', 'von_mises' or 'sequence'."
     )

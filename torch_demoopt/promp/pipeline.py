@@ -25,7 +25,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Any, Optional
 
 import torch
 from torch import Tensor
@@ -63,6 +63,10 @@ class ProMPConfig:
     observation_std: standard deviation of the goal observation [world units], > 0.
     phase: phase at which the goal is observed, in [0, 1]; 1.0 = the end point.
     samples: samples of every conditioned ProMP drawn for its metrics.
+    blend: null (none), or a goal switch {from: i, to: j, at: 0.5, width: 0.2}: the ProMP
+        conditioned on box i blended into the one conditioned on box j around phase ``at``
+        over ``width`` of phase (`promp.operations.blend`); its metrics go to
+        metrics.json ``blend``.
     """
 
     enabled: bool = True
@@ -74,8 +78,11 @@ class ProMPConfig:
     observation_std: float = 0.001
     phase: float = 1.0
     samples: int = 1000
+    blend: Any = None  # a mapping; Any, so that Hydra accepts the new keys of an override
 
     def validate(self) -> None:
+        if self.blend:
+            blend_settings(self.blend)
         J = self.n_basis
         if J is not None and (isinstance(J, bool) or not isinstance(J, int) or J < 2):
             raise UserInputError(f"promp.n_basis={J!r} must be an integer >= 2 or null (= T).")
@@ -90,6 +97,49 @@ class ProMPConfig:
             raise UserInputError(f"promp.phase={self.phase} must be in [0, 1] (1 = end point).")
         if isinstance(self.samples, bool) or not isinstance(self.samples, int) or self.samples < 1:
             raise UserInputError(f"promp.samples={self.samples!r} must be an integer >= 1.")
+
+
+_BLEND_KEYS = {"from": None, "to": None, "at": 0.5, "width": 0.2}
+
+
+def blend_settings(blend) -> dict:
+    """``promp.blend`` checked and completed: {"from": i, "to": j, "at": z, "width": w}.
+
+    Raises:
+        UserInputError: unknown or missing keys, goals that are not ints, at outside
+            [0, 1], width outside (0, 2].
+    """
+    example = "e.g. promp.blend='{from: 2, to: 4, at: 0.5}'"
+    try:
+        given = dict(blend)
+    except (TypeError, ValueError):
+        raise UserInputError(f"promp.blend={blend!r} must be a mapping, {example}.") from None
+    unknown = sorted(set(given) - set(_BLEND_KEYS))
+    if unknown:
+        raise UserInputError(
+            f"promp.blend has unknown key(s) {unknown}; it takes from, to, at, width ({example})."
+        )
+    out = {**_BLEND_KEYS, **given}
+    for key in ("from", "to"):
+        v = out[key]
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise UserInputError(f"promp.blend.{key}={v!r} must be a box number ({example}).")
+    if out["from"] == out["to"]:
+        raise UserInputError(f"promp.blend goes from box {out['from']} to itself; pick two boxes.")
+    try:
+        out["at"], out["width"] = float(out["at"]), float(out["width"])
+    except (TypeError, ValueError):
+        raise UserInputError(f"promp.blend: at and width must be numbers ({example}).") from None
+    if not 0.0 <= out["at"] <= 1.0:
+        raise UserInputError(f"promp.blend.at={out['at']} must be a phase in [0, 1].")
+    if not 0.0 < out["width"] <= 2.0:
+        raise UserInputError(f"promp.blend.width={out['width']} must be in (0, 2] (phase).")
+    return out
+
+
+def blend_key(settings: dict) -> str:
+    """Name of a goal switch: ``"box_2_to_box_4"``."""
+    return f"{goal_key(settings['from'])}_to_{goal_key(settings['to'])}"
 
 
 def goal_key(index: int) -> str:
@@ -173,6 +223,9 @@ class ProMPStage:
     demos_conditioned: goal key -> demos' ProMP conditioned on the same goal.
     goals: goal key -> (D,) goal [world units].
     condition_seconds: mean wall time of one conditioning query [s].
+    blended: the goal switch of ``promp.blend`` (key "box_2_to_box_4" -> ProMP), else {}.
+    demos_blended: the same switch between the demos' conditioned ProMPs.
+    blend: the switch's settings (`blend_settings`), or None.
     """
 
     optimised: ProMP
@@ -181,6 +234,9 @@ class ProMPStage:
     demos_conditioned: dict[str, ProMP]
     goals: dict[str, Tensor]
     condition_seconds: float
+    blended: dict[str, ProMP] = field(default_factory=dict)
+    demos_blended: dict[str, ProMP] = field(default_factory=dict)
+    blend: dict | None = None
 
     def state_dict(self) -> dict:
         """Plain containers and tensors (``torch.load(weights_only=True)`` reads it)."""
@@ -190,6 +246,8 @@ class ProMPStage:
             "conditioned": {k: p.state_dict() for k, p in self.conditioned.items()},
             "demos_conditioned": {k: p.state_dict() for k, p in self.demos_conditioned.items()},
             "goals": {k: g.detach().cpu() for k, g in self.goals.items()},
+            "blended": {k: p.state_dict() for k, p in self.blended.items()},
+            "demos_blended": {k: p.state_dict() for k, p in self.demos_blended.items()},
         }
 
 
@@ -233,7 +291,7 @@ def run_promp_stage(
             demo_promp, g, config.observation_std, config.phase
         )
         chosen[key] = g
-    return ProMPStage(
+    stage = ProMPStage(
         optimised=optimised,
         demos=demo_promp,
         conditioned=conditioned,
@@ -241,6 +299,47 @@ def run_promp_stage(
         goals=chosen,
         condition_seconds=elapsed / max(len(ids), 1),
     )
+    if config.blend:
+        add_blend(
+            stage,
+            config,
+            goals,
+            lambda p, g: condition_on_goal(p, g, config.observation_std, config.phase),
+        )
+    return stage
+
+
+def add_blend(stage: ProMPStage, config: ProMPConfig, goals: Tensor, condition) -> None:
+    """Adds the goal switch of ``config.blend`` to `stage` (``blended``, ``demos_blended``,
+    ``blend``): the optimised ProMP conditioned on each of the two boxes
+    (``condition(promp, goal)``; added to ``conditioned`` where ``condition_on`` lacks
+    them), blended (`promp.operations.blend`), and the same for the demos' ProMP."""
+    settings = blend_settings(config.blend)
+    ids = check_goal_ids([settings["from"], settings["to"]], goals.shape[0])
+    for i in ids:  # both boxes join the conditioned ones (their metrics and figures too)
+        key = goal_key(i)
+        if key not in stage.conditioned:
+            stage.conditioned[key] = condition(stage.optimised, goals[i - 1])
+            stage.demos_conditioned[key] = condition(stage.demos, goals[i - 1])
+            stage.goals[key] = goals[i - 1]
+    blend_conditioned(stage, settings)
+
+
+def blend_conditioned(stage: ProMPStage, settings: dict) -> str:
+    """Blends the stage's ProMPs conditioned on boxes ``settings["from"]`` and ``["to"]``
+    (`promp.operations.blend`), the optimised and the demos' ones; sets ``stage.blended``,
+    ``stage.demos_blended`` and ``stage.blend``, and returns the blend's key."""
+    from torch_demoopt.promp.operations import blend
+
+    a, b = goal_key(settings["from"]), goal_key(settings["to"])
+    key = blend_key(settings)
+    at, width = settings["at"], settings["width"]
+    stage.blended[key] = blend(stage.conditioned[a], stage.conditioned[b], at=at, width=width)
+    stage.demos_blended[key] = blend(
+        stage.demos_conditioned[a], stage.demos_conditioned[b], at=at, width=width
+    )
+    stage.blend = settings
+    return key
 
 
 def check_goal_ids(condition_on: Sequence[int], n_goals: int) -> list[int]:

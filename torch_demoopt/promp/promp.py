@@ -15,6 +15,12 @@ Layouts (fixed for the whole package):
 * ``Psi`` is block diagonal per time step: ``Psi[t*D + d, d*J + j] = phi_j(z_t)``; the
   velocity rows use ``phi'_j(z_t) * dz/dt`` (eq. 2.11).
 
+Time. A ProMP runs its phase from 0 to 1 in ``duration`` seconds (default 1 s), so at the
+nominal speed ``dz/dt = 1 / duration``; velocities in [unit/s] use that phase speed
+(``phase_speed``), and ``time_scaled(k)`` is the same path in k times the duration (the
+weights are unchanged, velocities divided by k). ``phase_profile`` integrates a
+time-varying speed into phases and phase speeds for any of the methods that take them.
+
 Noise terms ``sigma_y`` and ``sigma_obs`` are **variances** (the diagonal of Sigma_y and
 Sigma_y^*), in [unit^2]. Velocity rows carry no ``sigma_y``: it models i.i.d. position
 noise, whose time derivative is not defined.
@@ -39,8 +45,10 @@ expected squared residual ``mean_t [((I-P) mu)_t^2 + ((I-P) Sigma_dd (I-P)^T)_tt
 Conditioning (eqs. 2.16-2.19). Observations ``y* ~ N(H w, R)`` with ``H`` the selected rows
 of ``Psi`` (several phases and/or a subset of DoFs stacked) give
 ``L = Sigma_w H^T (R + H Sigma_w H^T)^-1``, ``mu_new = mu_w + L (y* - H mu_w)`` and
-``Sigma_new = Sigma_w - L H Sigma_w``. We solve with a Cholesky factor (no explicit
-inverse) and evaluate ``Sigma_new`` in the equivalent Joseph form
+``Sigma_new = Sigma_w - L H Sigma_w``. ``condition_state`` stacks position and velocity
+rows of several via points into one ``H`` (velocity rows ``phi'(z) dz/dt``); every
+conditioning goes through the same update (`condition_weights`). We solve with a Cholesky
+factor (no explicit inverse) and evaluate ``Sigma_new`` in the equivalent Joseph form
 ``(I - L H) Sigma_w (I - L H)^T + L R L^T``, which stays positive semi-definite under
 round-off, then symmetrise. As in eq. 2.16 the observation carries ``sigma_obs`` only; add
 ``sigma_y`` to it to observe a noisy sample instead of the underlying ``Psi w``.
@@ -52,7 +60,7 @@ import math
 import os
 import warnings
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor
@@ -66,7 +74,16 @@ from torch_demoopt.promp.basis import (
     linear_phase,
 )
 
-__all__ = ["ProMP", "fit_weights", "ridge_operator"]
+__all__ = ["PhaseProfile", "ProMP", "condition_weights", "fit_weights", "ridge_operator"]
+
+
+class PhaseProfile(NamedTuple):
+    """An execution's timing (`ProMP.phase_profile`): t [s], z [-], dz_dt [1/s], each (T,)."""
+
+    t: Tensor
+    z: Tensor
+    dz_dt: Tensor
+
 
 _FORMAT = "torch_demoopt.promp.ProMP"
 _VERSION = 1
@@ -113,6 +130,16 @@ def _check_nonneg_float(value: Any, name: str, where: str) -> float:
     return out
 
 
+def _check_positive(value: Any, name: str, where: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise UserInputError(f"{where}: {name} must be a number, got {value!r}.") from None
+    if not math.isfinite(v) or v <= 0:
+        raise UserInputError(f"{where}: {name} must be finite and > 0, got {value!r}.")
+    return v
+
+
 def _sym(a: Tensor) -> Tensor:
     return 0.5 * (a + a.transpose(-1, -2))
 
@@ -137,6 +164,29 @@ def _cholesky(a: Tensor, where: str, what: str) -> Tensor:
         f"1e-4 x its mean diagonal; check for NaNs, use float64, or increase the noise/"
         "regularisation terms."
     )
+
+
+def condition_weights(
+    mu: Tensor, S: Tensor, H: Tensor, y: Tensor, R: Tensor, where: str
+) -> tuple[Tensor, Tensor]:
+    """Gaussian conditioning of ``w ~ N(mu, S)`` on ``y ~ N(H w, R)`` (eqs. 2.17-2.19).
+
+    Args:
+        mu: (M,) prior mean; S: (M, M) prior covariance.
+        H: (O, M) observation matrix; y: (O,) observed values; R: (O, O) noise covariance.
+        where: the caller, for the error message.
+
+    Returns:
+        (mu_new (M,), S_new (M, M)): posterior mean and covariance (Joseph form, symmetric).
+    """
+    HS = H @ S  # (O, M)
+    innov_cov = _sym(HS @ H.T + R)  # eq. 2.17, the bracket
+    Lc = _cholesky(innov_cov, where, "the innovation covariance H Sigma_w H^T + sigma_obs")
+    gain = torch.cholesky_solve(HS, Lc).T  # (M, O), eq. 2.17
+    mu_new = mu + gain @ (y - H @ mu)  # eq. 2.18
+    I_GH = torch.eye(mu.shape[0], dtype=mu.dtype, device=mu.device) - gain @ H
+    S_new = I_GH @ S @ I_GH.T + gain @ R @ gain.T  # eq. 2.19, Joseph form
+    return mu_new, _sym(S_new)
 
 
 def _ridge_lambda(gram: Tensor, ridge: float) -> Tensor:
@@ -250,6 +300,7 @@ class ProMP:
         sigma_w: (D*J, D*J) weight covariance, symmetric PSD [unit^2].
         sigma_y: float or (D,) observation-noise variance per DoF, > 0 [unit^2].
         n_dofs: D, number of DoFs.
+        duration: seconds from phase 0 to phase 1 at the nominal speed, > 0 [s].
 
     dtype and device are those of ``mu_w``; the other tensors are converted to them.
     Instances are immutable by convention: ``condition`` returns a new ProMP.
@@ -262,6 +313,8 @@ class ProMP:
         sigma_w: Tensor,
         sigma_y: float | Tensor,
         n_dofs: int,
+        *,
+        duration: float = 1.0,
     ):
         where = "ProMP"
         if not isinstance(basis, Basis):
@@ -301,7 +354,7 @@ class ProMP:
                 f"{eig_min:.3g}); pass a covariance matrix."
             )
         sigma_y = self._check_sigma_y(sigma_y, D, mu_w, where)
-        self._set(basis, mu_w, sigma_w, sigma_y, D)
+        self._set(basis, mu_w, sigma_w, sigma_y, D, _check_positive(duration, "duration", where))
 
     # -- construction helpers
 
@@ -322,19 +375,26 @@ class ProMP:
             )
         return s
 
-    def _set(self, basis: Basis, mu_w: Tensor, sigma_w: Tensor, sigma_y: Tensor, D: int):
+    def _set(self, basis, mu_w, sigma_w, sigma_y, D: int, duration: float = 1.0):
         self._basis = basis
         self._mu_w = mu_w
         self._sigma_w = sigma_w
         self._sigma_y = sigma_y
         self._n_dofs = D
+        self._duration = float(duration)
 
     @classmethod
-    def _from_parts(cls, basis, mu_w, sigma_w, sigma_y, D) -> ProMP:
+    def _from_parts(cls, basis, mu_w, sigma_w, sigma_y, D, duration: float = 1.0) -> ProMP:
         """Trusted internal constructor (inputs already validated)."""
         obj = cls.__new__(cls)
-        obj._set(basis, mu_w, sigma_w, sigma_y, D)
+        obj._set(basis, mu_w, sigma_w, sigma_y, D, duration)
         return obj
+
+    def _with_weights(self, mu_w: Tensor, sigma_w: Tensor) -> ProMP:
+        """This ProMP with another weight distribution (same basis, noise, duration)."""
+        return ProMP._from_parts(
+            self._basis, mu_w, sigma_w, self._sigma_y, self._n_dofs, self._duration
+        )
 
     # -- properties
 
@@ -356,6 +416,11 @@ class ProMP:
     def sigma_y(self) -> Tensor:
         """(D,) observation-noise variance per DoF [unit^2]."""
         return self._sigma_y
+
+    @property
+    def duration(self) -> float:
+        """Seconds from phase 0 to 1 at the nominal speed [s]."""
+        return self._duration
 
     @property
     def n_dofs(self) -> int:
@@ -394,6 +459,7 @@ class ProMP:
             self._sigma_w.to(**kw),
             self._sigma_y.to(**kw),
             self._n_dofs,
+            self._duration,
         )
 
     # -- basis matrix and trajectory distribution
@@ -668,15 +734,134 @@ class ProMP:
         sel = torch.eye(D, dtype=like.dtype, device=like.device)[dof_list]  # (Do, D)
         H = torch.einsum("oj,ie->oiej", phi, sel).reshape(O * Do, D * J)
 
-        mu, S = self._mu_w, self._sigma_w
-        HS = H @ S  # (O*Do, M)
-        innov_cov = _sym(HS @ H.T + R)  # eq. 2.17, the bracket
-        Lc = _cholesky(innov_cov, where, "the innovation covariance H Sigma_w H^T + sigma_obs")
-        gain = torch.cholesky_solve(HS, Lc).T  # (M, O*Do), eq. 2.17
-        mu_new = mu + gain @ (y.reshape(O * Do) - H @ mu)  # eq. 2.18
-        I_GH = torch.eye(D * J, dtype=like.dtype, device=like.device) - gain @ H
-        S_new = I_GH @ S @ I_GH.T + gain @ R @ gain.T  # eq. 2.19, Joseph form
-        return ProMP._from_parts(self._basis, mu_new, _sym(S_new), self._sigma_y, D)
+        mu_new, S_new = condition_weights(self._mu_w, self._sigma_w, H, y.reshape(O * Do), R, where)
+        return self._with_weights(mu_new, S_new)
+
+    def condition_state(
+        self,
+        z: float | Tensor,
+        position: Tensor | None = None,
+        velocity: Tensor | None = None,
+        sigma_obs: float | Tensor = 1e-6,
+        dz_dt: float | Tensor | None = None,
+    ) -> ProMP:
+        """Condition on several via points at once, each on its position, its velocity or
+        both (eqs. 2.16-2.19 with the velocity rows of eq. 2.11); returns a new ProMP.
+
+        Args:
+            z: float or (O,) phases of the via points [-].
+            position: None or (O, D) (or (D,) for one point) positions [unit of y].
+            velocity: None or (O, D) (or (D,)) velocities [unit of y / s] at the phase speed
+                ``dz_dt``.
+            sigma_obs: observation-noise variance, > 0: a float, (O,) one per via point,
+                or (O, 2) per point for [position, velocity] [unit^2, (unit/s)^2].
+            dz_dt: phase speed [1/s] of the velocities, a float or (O,); None: the nominal
+                ``1 / duration``.
+        """
+        where = "ProMP.condition_state"
+        if position is None and velocity is None:
+            raise UserInputError(f"{where}: give a position, a velocity or both.")
+        zz = self._phase(z, where)
+        O, D = zz.shape[0], self._n_dofs
+        like = self._mu_w
+        speed = self._dz_dt(self.phase_speed if dz_dt is None else dz_dt, O, where)
+
+        def values(v: Any, name: str) -> Tensor | None:
+            if v is None:
+                return None
+            t = _to_float_tensor(v, name, where, like=like)
+            if t.ndim == 1 and O == 1:
+                t = t[None]
+            if t.shape != (O, D):
+                raise UserInputError(
+                    f"{where}: {name} must have shape (O, D) = ({O}, {D}) for {O} via "
+                    f"point(s), got {tuple(t.shape)}."
+                )
+            _check_finite(t, name, where)
+            return t
+
+        parts = [values(position, "position"), values(velocity, "velocity")]
+        s = _to_float_tensor(sigma_obs, "sigma_obs", where, like=like)
+        if s.ndim == 0 or s.shape == (O,):
+            s = s.reshape(-1, 1).expand(O, 2)
+        if s.shape != (O, 2):
+            raise UserInputError(
+                f"{where}: sigma_obs must be a float, (O,) = ({O},) or (O, 2) = ({O}, 2) "
+                f"([position, velocity] per via point), got {tuple(s.shape)}."
+            )
+        if not bool(torch.isfinite(s).all()) or not bool((s > 0).all()):
+            raise UserInputError(
+                f"{where}: sigma_obs (observation-noise variance) must be finite and > 0, got "
+                f"{s.tolist()}; use a small positive value such as 1e-6 for a hard via point."
+            )
+        F = self._features(zz, speed, where)  # (O, 2, J): positions, velocities
+        eye = torch.eye(D, dtype=like.dtype, device=like.device)
+        rows, ys, noise = [], [], []
+        for k, v in enumerate(parts):
+            if v is not None:
+                rows.append(torch.einsum("oj,de->odej", F[:, k], eye).reshape(O * D, -1))
+                ys.append(v.reshape(O * D))
+                noise.append(s[:, k].repeat_interleave(D))
+        H, y = torch.cat(rows), torch.cat(ys)
+        mu_new, S_new = condition_weights(
+            self._mu_w, self._sigma_w, H, y, torch.diag(torch.cat(noise)), where
+        )
+        return self._with_weights(mu_new, S_new)
+
+    # -- time
+
+    @property
+    def phase_speed(self) -> float:
+        """dz/dt at the nominal speed, ``1 / duration`` [1/s]."""
+        return 1.0 / self._duration
+
+    def time_scaled(self, factor: float) -> ProMP:
+        """The same path in ``factor`` times the duration (velocities divided by it)."""
+        factor = _check_positive(factor, "factor", "ProMP.time_scaled")
+        return ProMP._from_parts(
+            self._basis,
+            self._mu_w,
+            self._sigma_w,
+            self._sigma_y,
+            self._n_dofs,
+            self._duration * factor,
+        )
+
+    def phase_profile(self, speed: Any, dt: float) -> PhaseProfile:
+        """Phases and phase speeds of an execution at a time-varying speed.
+
+        Args:
+            speed: (S,) relative speed per time step of length ``dt`` (1 = nominal, > 0),
+                held until the phase reaches 1 (the last value repeats if it is short).
+            dt: time step [s], > 0.
+
+        Returns:
+            `PhaseProfile` (t, z, dz_dt), each (T,): times [s], ``z_0 = 0``,
+            ``z_{k+1} = z_k + speed_k dt / duration`` ending exactly at 1 (the last step
+            shortened, so t ends at the time the phase reaches 1), and phase speeds [1/s];
+            pass z to ``sample``, z and dz_dt to ``trajectory_distribution`` or
+            ``marginals`` (velocities in [unit/s]).
+        """
+        where = "ProMP.phase_profile"
+        dt = _check_positive(dt, "dt", where)
+        v = _to_float_tensor(speed, "speed", where, like=self._mu_w).reshape(-1)
+        if v.numel() == 0 or not bool(torch.isfinite(v).all()) or not bool((v > 0).all()):
+            raise UserInputError(
+                f"{where}: speed must be a non-empty sequence of finite values > 0 (1 = the "
+                "nominal speed)."
+            )
+        step = v * dt / self._duration
+        short = 1.0 - float(step.sum())
+        if short > 0:  # hold the last speed until the phase reaches 1
+            extra = math.ceil(short / float(step[-1]) + 1e-9)
+            v = torch.cat([v, v[-1].expand(extra)])
+            step = torch.cat([step, step[-1].expand(extra)])
+        z = torch.cat([step.new_zeros(1), step.cumsum(0)])
+        k = int((z < 1.0 - 1e-12).sum())  # z[k] is the first phase at or past 1
+        z = torch.cat([z[:k], z.new_ones(1)])  # the last step shortened to end at 1
+        dz_dt = torch.cat([v[:k], v[k - 1 : k]])  # the last step's speed at the end
+        t = torch.cat([z.new_zeros(1), (z.diff() * self._duration / dz_dt[:-1]).cumsum(0)])
+        return PhaseProfile(t, z, dz_dt / self._duration)
 
     # -- learning
 
@@ -864,6 +1049,7 @@ class ProMP:
             "mu_w": self._mu_w.detach().clone(),
             "sigma_w": self._sigma_w.detach().clone(),
             "sigma_y": self._sigma_y.detach().clone(),
+            "duration": self._duration,
         }
 
     @classmethod
@@ -883,7 +1069,11 @@ class ProMP:
         if missing:
             raise UserInputError(f"{where}: ProMP state dict lacks keys {missing}.")
         basis = basis_from_state_dict(d["basis"])
-        return cls(basis, d["mu_w"], d["sigma_w"], d["sigma_y"], int(d["n_dofs"]))
+        # files written before durations existed run their phase in 1 s
+        duration = d.get("duration", 1.0)
+        return cls(
+            basis, d["mu_w"], d["sigma_w"], d["sigma_y"], int(d["n_dofs"]), duration=duration
+        )
 
     def save(self, path: str | os.PathLike) -> None:
         """Write ``state_dict()`` (tensors on CPU) with ``torch.save``."""

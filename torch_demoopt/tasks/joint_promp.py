@@ -318,6 +318,7 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     from torch_demoopt.metrics import joint_conditioned_metrics
     from torch_demoopt.promp.pipeline import (
         ProMPStage,
+        blend_settings,
         check_goal_ids,
         goal_key,
         promp_from_distribution,
@@ -344,7 +345,12 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     refine = n_refine > 0 and float(pc.phase) == 1.0
     grasp = held_start(cfg, jt)
     reach, refined = {}, {}
-    for i in check_goal_ids(pc.condition_on, jt.goals.shape[0]):
+    ids = check_goal_ids(pc.condition_on, jt.goals.shape[0])
+    switch = blend_settings(pc.blend) if pc.blend else None
+    if switch is not None:  # both boxes of a goal switch are conditioned on as well
+        check_goal_ids([switch["from"], switch["to"]], jt.goals.shape[0])
+        ids += [i for i in (switch["from"], switch["to"]) if i not in ids]
+    for i in ids:
         key, goal = goal_key(i), jt.goals[i - 1]
         start = time.perf_counter()
         if float(pc.phase) == 1.0:
@@ -406,3 +412,34 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
         condition_seconds=elapsed / max(len(chosen), 1),
     )
     return stage, cond
+
+
+def joint_blend(prob, stage, settings: dict, T: int, generator=None, n_samples: int = 1000):  # noqa: N803
+    """The goal switch ``promp.blend`` in joint space: the conditioned ProMPs of its two
+    boxes (in ``stage.conditioned``: `joint_promp_stage` adds them) blended
+    (`promp.operations.blend`), and the same for the demos'; sets ``stage.blended``,
+    ``stage.demos_blended`` and ``stage.blend``.
+
+    Returns:
+        metrics.json ``blend``: the settings, `joint_conditioned_metrics` of the blend
+        against the demos' blend (whole arm, end effector at the target box and at the grasp)
+        and ``max_step_ratio`` (`metrics.combined_metrics`, in rad).
+    """
+    from torch_demoopt.metrics import joint_conditioned_metrics, mean_max_step
+    from torch_demoopt.promp.pipeline import blend_conditioned, goal_key
+
+    a, b = goal_key(settings["from"]), goal_key(settings["to"])
+    key = blend_conditioned(stage, settings)
+    m = joint_conditioned_metrics(
+        prob,
+        stage.blended[key],
+        stage.demos_blended[key],
+        stage.goals[b],
+        T,
+        generator,
+        n_samples,
+        1.0,
+    )
+    steps = max(mean_max_step(stage.conditioned[k], T) for k in (a, b))
+    m["max_step_ratio"] = mean_max_step(stage.blended[key], T) / steps if steps > 0 else None
+    return {**settings, **m}

@@ -64,7 +64,7 @@ __all__ = [
 ]
 
 FIGURE_NAMES = ("demos", "dofs", "samples", "curves")
-PROMP_FIGURE_NAMES = ("promp_dofs", "views")
+PROMP_FIGURE_NAMES = ("promp_dofs", "views")  # + "blend" with promp.blend
 JOINT_FIGURE_NAMES = ("demos", "dofs", "ee_paths", "curves")
 _BLUES = ("tab:blue", "navy", "deepskyblue", "slateblue", "steelblue", "darkcyan")
 
@@ -668,6 +668,7 @@ def plot_views(
     mean: Tensor | None = None,
     units: str = "",
     title: str | None = None,
+    means: Mapping[str, tuple[Tensor, str, str]] | None = None,
 ) -> Figure:
     """Front (x-z), top (x-y) and 3-D views of 3-D trajectories with the obstacles.
 
@@ -682,6 +683,7 @@ def plot_views(
         mean: optional (T, 3) optimised mean, green.
         units: unit of the positions, in the axis labels.
         title: the figure's title (default: what is drawn).
+        means: optional name -> ((T, 3) path, colour, line style), thick lines on top.
     """
     import numpy as np
 
@@ -734,6 +736,11 @@ def plot_views(
         lines(x, _BLUES[i % len(_BLUES)], 0.6, 0.25, f"{name} ({x.shape[0]} samples)")
     if mean is not None:
         lines(_np(mean)[None], "tab:green", 2.0, 1.0, "optimised mean")
+    for name, (path, color, style) in (means or {}).items():
+        x = _np(path)
+        for ax, (a, b) in ((front, (0, 2)), (top, (0, 1))):
+            ax.plot(x[:, a], x[:, b], color=color, ls=style, lw=2.0, label=name)
+        view.plot(x[:, 0], x[:, 1], x[:, 2], color=color, ls=style, lw=2.0)
     if goals is not None:
         for name, g in goals.items():
             gv = _np(torch.as_tensor(g))
@@ -794,7 +801,10 @@ def make_promp_figures(
     opt = trajectory_gaussian(stage.optimised, T)
     cond = {k: trajectory_gaussian(p, T) for k, p in stage.conditioned.items()}
     samples = {_conditioned_name(k): g.sample(n, generator) for k, g in cond.items()}
-    return {
+    figs = {}
+    for k in stage.blended:  # a goal switch (promp.blend)
+        figs["blend"] = plot_blend(stage, k, T, sdf, demos.positions, demos.units, generator, n)
+    return figs | {
         "promp_dofs": plot_promp_dofs(
             trajectory_gaussian(stage.demos, T),
             opt,
@@ -805,6 +815,64 @@ def make_promp_figures(
         ),
         "views": plot_views(samples, sdf, demos.positions, stage.goals, opt.mean, demos.units),
     }
+
+
+def plot_blend(
+    stage,
+    key: str,
+    T: int,  # noqa: N803
+    sdf,
+    demos,
+    units: str,
+    generator=None,
+    n: int = 50,
+    to_world=None,
+):
+    """The goal switch ``stage.blended[key]`` (promp.blend): its samples, its mean with the
+    switch marked (orange: the part inside [at - width/2, at + width/2]) and the means of
+    the two ProMPs it blends (dashed), in the views of `plot_views`.
+
+    Args:
+        to_world: maps (..., T, D) ProMP paths to (..., T, 3) positions (joint space: the
+            end effector by forward kinematics); None: they are positions already.
+    """
+    from torch_demoopt.promp.pipeline import goal_key, trajectory_gaussian
+
+    def world(x):
+        with torch.no_grad():
+            return x if to_world is None else to_world(x)
+
+    settings = stage.blend
+    a, b = (goal_key(settings[k]) for k in ("from", "to"))
+    blended = trajectory_gaussian(stage.blended[key], T)
+    mean = world(blended.mean)
+    z = torch.linspace(0.0, 1.0, T, dtype=mean.dtype, device=mean.device)
+    inside = (z - settings["at"]).abs() <= settings["width"] / 2
+    means = {
+        f"mean given {k.replace('_', ' ')}": (
+            world(trajectory_gaussian(stage.conditioned[k], T).mean),
+            color,
+            "--",
+        )
+        for k, color in ((a, "navy"), (b, "purple"))
+    }
+    means["blend mean"] = (mean, "black", "-")
+    if bool(inside.any()):
+        means["switch"] = (mean[inside], "tab:orange", "-")
+    where = f"{a.replace('_', ' ')} -> {b.replace('_', ' ')}"
+    return plot_views(
+        {f"blend {where}": world(blended.sample(n, generator))},
+        sdf,
+        demos,
+        {k: stage.goals[k] for k in (a, b)},
+        None,
+        units,
+        title=(
+            f"goal switch {where} at phase {settings['at']:g} (over {settings['width']:g}): "
+            "samples blue, blend mean black, switch orange"
+        ),
+        means=means,
+    )
 
 
 def _conditioned_name(key: str) -> str:
@@ -841,7 +909,20 @@ def make_joint_promp_figures(
             for k, g in cond.items()
         }
         ee_opt = problem.to_task_space(opt.mean, normalized=False)
-    return {
+    figs = {}
+    for k in stage.blended:  # a goal switch (promp.blend), its end effector
+        figs["blend"] = plot_blend(
+            stage,
+            k,
+            T,
+            problem.sdf,
+            demos.positions,
+            demos.units,
+            generator,
+            n,
+            lambda q: problem.to_task_space(q, normalized=False),
+        )
+    return figs | {
         "promp_dofs": plot_promp_dofs(
             trajectory_gaussian(stage.demos, T),
             opt,

@@ -1,0 +1,394 @@
+"""Combining ProMPs: co-activation, blending and sequencing (seed section 2.5.2 and its
+Fig. 2.4, after Paraschos et al., "Probabilistic Movement Primitives", NIPS 2013).
+
+**Co-activation** (`coactivate`) is the product of K primitives with activations
+alpha_i in [0, 1]: p*(w) ∝ prod_i p_i(w)^alpha_i. For constant activations this is a
+Gaussian with precision sum_i alpha_i Sigma_i^-1 and mean
+Sigma* sum_i alpha_i Sigma_i^-1 mu_i, exact when the primitives share their basis (primitives
+on different bases are first projected onto the first one's through their trajectory
+distributions, eq. 2.15, then `ProMP.from_gaussian`).
+
+**Superposition** (`superpose`). Primitives optimised from the same demonstrations are
+each d changed near its own obstacle and d elsewhere. Their product counts d twice and,
+where only one primitive moved, averages its detour with the other's undisturbed path
+(heee with two circles: 0.39 of the product's samples clear the second circle). Dividing
+the shared d out of the product (precision Lambda_1 + Lambda_2 - Lambda_d) is no remedy:
+a primitive's spread, A Sigma_d A with a per-step scale a(t) <= 1, is not below d's in every
+direction (a scale varying along the path widens the differences between neighbouring
+steps, 6.5 x d's variance in one direction on heee), so that precision is nearly singular
+and the mean left the letter by 69 mm (docs/design-notes.md). `superpose` applies the
+primitives' changes to d instead, in the form the optimiser makes them
+(optim/deformation.py): each primitive i is read as a mean shift delta_i = mu_i - mu_d and a
+per-weight scale s_i = sqrt(diag Sigma_i / diag Sigma_d) of d's spread, and the result is
+
+    mu* = mu_d + sum_i alpha_i delta_i,   Sigma* = S* Sigma_d S*,  S* = diag(prod_i s_i^alpha_i),
+
+exact for primitives of that form (each a shift and a diagonal scale of d), d's correlations
+kept, positive definite by construction. Where only primitive i moved, it is primitive i.
+
+**Time-varying activations** alpha_i(z). Paraschos et al. multiply the primitives' per-step
+marginals, which drops the correlation across time that makes a primitive's samples
+smooth. Here each primitive's density is factored by the chain rule over its weights in the
+order of their basis centres c_1 < ... < c_J,
+
+    p_i(w) = prod_j p_i(w_j | w_<j)            (w_j: the D weights of centre j),
+
+and each factor is raised to the activation at its centre:
+p*(w) ∝ prod_i prod_j p_i(w_j | w_<j)^alpha_i(c_j). With Sigma_i = L_i L_i^T (Cholesky in
+centre order), log p_i(w) = -1/2 |L_i^-1 (w - mu_i)|^2 + const and the j-th factor is the
+j-th block of that sum, so p* is Gaussian with precision sum_i L_i^-T A_i L_i^-1
+(A_i = diag(alpha_i(c_j))), positive definite when at every centre some activation is > 0.
+It is the product of powers for constant activations; it is p itself for copies of p whose
+activations sum to 1; and where only primitive i is active after the others were, p* is
+p_i conditioned on the motion so far (the factors of the later weights integrate to 1, so
+the earlier ones keep their marginal). That last property is what a blend needs.
+
+**Blending** (`blend`) switches from primitive a to b around phase ``at``: alpha_b(z) = s(z)
+and alpha_a = 1 - s, with s the quintic smoothstep rising over
+[at - width / 2, at + width / 2] (a sigmoid that is exactly 0 before and 1 after, so the
+blend is a exactly before the switch and b given the motion so far after it).
+
+**Sequencing** (`sequence`) runs b after a: the joined primitive lives on a `SequenceBasis`
+(a's basis over the first a.duration / (a.duration + b.duration) of the phase, b's over the
+rest). a keeps its distribution; b is conditioned on a's end state, position and velocity,
+as a random observation (eqs. 2.16-2.19 with w_a in the observation), so every sample of
+the sequence, not only the mean, continues without a jump in position or velocity.
+
+Time scaling and via points with velocities are `ProMP.time_scaled`, `ProMP.phase_profile`
+and `ProMP.condition_state` (promp/promp.py). Shapes: weights are DoF-major (``d * J + j``)
+as everywhere in the package.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import torch
+from torch import Tensor
+
+from torch_demoopt.errors import UserInputError
+from torch_demoopt.promp.basis import SequenceBasis, VonMisesBasis, linear_phase
+from torch_demoopt.promp.promp import ProMP, _sym
+
+__all__ = ["blend", "coactivate", "on_basis", "sequence", "smoothstep", "superpose"]
+
+Activation = float | Callable[[Tensor], Tensor]
+
+# relative size of the observation noise that joins a sequence (of the observed state's
+# prior variance): small enough for a joint continuous to 1e-6, large enough to factor
+_JOIN_NOISE = 1e-12
+
+
+def smoothstep(z: Tensor, at: float, width: float) -> Tensor:
+    """Quintic smoothstep over phase: 0 before ``at - width / 2``, 1 after ``at + width / 2``,
+    ``10 u^3 - 15 u^4 + 6 u^5`` in between (flat to second order at both ends) [-]."""
+    u = ((z - at) / width + 0.5).clamp(0.0, 1.0)
+    return u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+
+
+def _check_compatible(promps: Sequence[ProMP], where: str) -> list[ProMP]:
+    if isinstance(promps, ProMP) or not promps:
+        raise UserInputError(f"{where}: pass a non-empty list of ProMPs.")
+    bad = [type(p).__name__ for p in promps if not isinstance(p, ProMP)]
+    if bad:
+        raise UserInputError(f"{where}: every primitive must be a ProMP, got {bad}.")
+    first = promps[0]
+    dofs = [p.n_dofs for p in promps]
+    if len(set(dofs)) != 1:
+        raise UserInputError(
+            f"{where}: the primitives have different numbers of DoFs {dofs}; combine "
+            "primitives of the same space (all task space or all joint space)."
+        )
+    rhythmic = [isinstance(p.basis, VonMisesBasis) for p in promps]
+    if any(rhythmic) and not all(rhythmic):
+        raise UserInputError(
+            f"{where}: mismatched bases: rhythmic (von Mises) and stroke bases cannot be "
+            "combined; their phases mean different things."
+        )
+    durations = [p.duration for p in promps]
+    if max(durations) - min(durations) > 1e-9 * max(durations):
+        raise UserInputError(
+            f"{where}: the primitives run for different durations {durations} s; combine "
+            "them at a common speed (ProMP.time_scaled) first."
+        )
+    return [p.to(device=first.device, dtype=first.dtype) for p in promps]
+
+
+def on_basis(promp: ProMP, basis) -> ProMP:
+    """``promp`` on another basis of the same kind: itself if the bases are equal, else the
+    projection of its trajectory distribution (eq. 2.15) at max(100, 4 J) phases
+    (`ProMP.from_gaussian`, the noise sigma_y kept)."""
+    if promp.basis == basis:
+        return promp
+    T = max(100, 4 * max(promp.n_basis, basis.n_basis))  # noqa: N806
+    z = linear_phase(T, dtype=promp.dtype, device=promp.device)
+    mean, cov = promp.trajectory_distribution(z)
+    out = ProMP.from_gaussian(mean, cov, basis, z=z, sigma_y=promp.sigma_y)
+    return out.time_scaled(promp.duration)
+
+
+def _activation_values(a: Activation, z: Tensor, index: int, where: str) -> Tensor:
+    if callable(a):
+        try:
+            v = torch.as_tensor(a(z), dtype=z.dtype, device=z.device)
+        except Exception as err:  # a user's callable may fail in any way
+            raise UserInputError(
+                f"{where}: activation {index} failed on the phases ({type(err).__name__}: "
+                f"{err}); pass a float or a function of a (J,) phase tensor."
+            ) from None
+        v = v.expand(z.shape) if v.ndim == 0 else v
+        if v.shape != z.shape:
+            raise UserInputError(
+                f"{where}: activation {index} returned shape {tuple(v.shape)} for phases of "
+                f"shape {tuple(z.shape)}; return one value per phase."
+            )
+    else:
+        try:
+            v = torch.full_like(z, float(a))
+        except (TypeError, ValueError):
+            raise UserInputError(
+                f"{where}: activation {index} must be a float or a function of the phase, "
+                f"got {a!r}."
+            ) from None
+    if not bool(torch.isfinite(v).all()) or bool(((v < 0) | (v > 1)).any()):
+        bad = v[~torch.isfinite(v) | (v < 0) | (v > 1)][:3].tolist()
+        raise UserInputError(
+            f"{where}: activation {index} has values {bad} outside [0, 1]; activations "
+            "weigh each primitive between off (0) and fully on (1)."
+        )
+    return v
+
+
+def coactivate(promps: Sequence[ProMP], activations: Sequence[Activation] | None = None) -> ProMP:
+    """The product of primitives with constant or time-varying activations (module
+    docstring); returns a ProMP on the first primitive's basis.
+
+    Args:
+        promps: K >= 1 ProMPs with the same DoFs, kind of basis and duration.
+        activations: one per primitive, a float in [0, 1] or a function of the phase
+            ((J,) tensor -> (J,) values in [0, 1], evaluated at the basis centres, clamped
+            to [0, 1]); None: all 1 (the plain product of experts).
+    Raises:
+        UserInputError: mismatched primitives, activations outside [0, 1], or a phase where
+            no primitive is active.
+    """
+    where = "coactivate"
+    promps = _check_compatible(promps, where)
+    if activations is None:
+        activations = [1.0] * len(promps)
+    if isinstance(activations, (str, bytes)) or len(activations) != len(promps):
+        raise UserInputError(
+            f"{where}: give one activation per primitive ({len(promps)}), got {activations!r}."
+        )
+    basis = promps[0].basis
+    promps = [on_basis(p, basis) for p in promps]
+    D = promps[0].n_dofs  # noqa: N806
+    centres = basis.centres.to(dtype=promps[0].dtype, device=promps[0].device)
+    z = centres.clamp(0.0, 1.0)
+    order = torch.argsort(centres, stable=True)
+    values = [_activation_values(a, z, i, where) for i, a in enumerate(activations)]
+    total = torch.stack(values).sum(0)
+    if bool((total <= 0).any()):
+        off = z[total <= 0][:3].tolist()
+        raise UserInputError(
+            f"{where}: no primitive is active at phase(s) {off}; the activations must sum to "
+            "more than 0 at every phase."
+        )
+    sigma_y = torch.stack([p.sigma_y for p in promps]).max(0).values
+    if all(not callable(a) for a in activations):
+        mu, sigma = _product(promps, [float(v[0]) for v in values])
+    else:
+        mu, sigma = _causal_product(promps, values, order, D)
+    return ProMP._from_parts(basis, mu, sigma, sigma_y, D, promps[0].duration)
+
+
+def superpose(
+    promps: Sequence[ProMP], prior: ProMP, weights: Sequence[Activation] | None = None
+) -> ProMP:
+    """The changes each primitive makes to a shared ``prior``, applied together (module
+    docstring): mean shifts added, per-weight scales of the prior's spread multiplied.
+
+    Args:
+        promps: K >= 1 ProMPs, each a change of ``prior`` (e.g. optimised from the same
+            demonstrations around different obstacles), same DoFs, kind of basis, duration.
+        prior: the ProMP they changed (the demos' ProMP, `promp_from_distribution` of d).
+        weights: one per primitive, a float in [0, 1] or a function of the phase (as
+            `coactivate`'s activations): how much of its change to apply; None: all 1.
+
+    Returns:
+        A ProMP on the prior's basis, with the prior's noise and duration.
+    """
+    where = "superpose"
+    if not isinstance(prior, ProMP):
+        raise UserInputError(f"{where}: prior must be a ProMP, got {type(prior).__name__}.")
+    promps = _check_compatible(promps, where)
+    if weights is None:
+        weights = [1.0] * len(promps)
+    if isinstance(weights, (str, bytes)) or len(weights) != len(promps):
+        raise UserInputError(
+            f"{where}: give one weight per primitive ({len(promps)}), got {weights!r}."
+        )
+    prior = _check_compatible([prior, *promps], where)[0]
+    promps = [on_basis(p.to(device=prior.device, dtype=prior.dtype), prior.basis) for p in promps]
+    z = prior.basis.centres.to(dtype=prior.dtype, device=prior.device).clamp(0.0, 1.0)
+    D = prior.n_dofs  # noqa: N806
+    spread = torch.diagonal(prior.sigma_w).clamp_min(1e-300)
+    mu, log_scale = prior.mu_w.clone(), torch.zeros_like(prior.mu_w)
+    for i, (p, w) in enumerate(zip(promps, weights, strict=True)):
+        alpha = _activation_values(w, z, i, where).repeat(D)  # DoF-major, per weight
+        mu = mu + alpha * (p.mu_w - prior.mu_w)
+        log_scale = (
+            log_scale + alpha * 0.5 * (torch.diagonal(p.sigma_w).clamp_min(1e-300) / spread).log()
+        )
+    scale = log_scale.exp()
+    sigma = _sym(scale[:, None] * prior.sigma_w * scale[None, :])
+    return ProMP._from_parts(prior.basis, mu, sigma, prior.sigma_y, D, prior.duration)
+
+
+def _product(promps: list[ProMP], alphas: list[float]) -> tuple[Tensor, Tensor]:
+    """prod_i p_i(w)^alpha_i: precision sum_i alpha_i Sigma_i^-1 (module docstring)."""
+    precision = torch.zeros_like(promps[0].sigma_w)
+    information = torch.zeros_like(promps[0].mu_w)
+    for p, alpha in zip(promps, alphas, strict=True):
+        lam = alpha * torch.cholesky_inverse(_factor(p.sigma_w))
+        precision += lam
+        information += lam @ p.mu_w
+    L = _factor(_sym(precision), "the combined precision")
+    return torch.cholesky_solve(information[:, None], L)[:, 0], _sym(torch.cholesky_inverse(L))
+
+
+def _causal_product(
+    promps: list[ProMP],
+    values: list[Tensor],
+    order: Tensor,
+    D: int,  # noqa: N803
+) -> tuple[Tensor, Tensor]:
+    """prod_j q_j(w_j | w_<j), q_j the normalised product of the primitives' conditionals
+    raised to their activations at centre j (module docstring), as the linear system
+    Q w = h + e, e_j ~ N(0, P_j): Q = sum_i A_i G_i,jj^T G_i (G_i = L_i^-1 in centre
+    order, block lower triangular), h = sum_i A_i G_i,jj^T G_i mu_i, P_j = Q_jj."""
+    M = promps[0].mu_w.shape[0]  # noqa: N806
+    J = M // D  # noqa: N806
+    like = promps[0].mu_w
+    perm = (torch.arange(D, device=like.device)[None, :] * J + order[:, None]).reshape(-1)
+    eye = torch.eye(M, dtype=like.dtype, device=like.device)
+    Q = torch.zeros_like(eye)
+    h = torch.zeros_like(like)
+    for p, v in zip(promps, values, strict=True):
+        G = torch.linalg.solve_triangular(_factor(p.sigma_w[perm][:, perm]), eye, upper=False)
+        blocks = torch.diagonal(G.reshape(J, D, J, D), dim1=0, dim2=2).permute(2, 0, 1)
+        a = v[order][:, None, None]  # (J, 1, 1): the activation of each centre
+        left = torch.block_diag(*(a * blocks.transpose(1, 2)).unbind(0))  # A G_jj^T
+        Q += left @ G
+        h += left @ (G @ p.mu_w[perm])
+    Qb = torch.diagonal(Q.reshape(J, D, J, D), dim1=0, dim2=2).permute(2, 0, 1)  # P_j
+    P = torch.block_diag(*_sym(Qb).unbind(0))
+    mean_c = torch.linalg.solve(Q, h)
+    Qi = torch.linalg.solve(Q, eye)
+    cov_c = _sym(Qi @ P @ Qi.T)
+    inverse = torch.empty_like(perm)
+    inverse[perm] = torch.arange(M, device=like.device)
+    return mean_c[inverse], cov_c[inverse][:, inverse]
+
+
+def _factor(S: Tensor, what: str = "a weight covariance") -> Tensor:
+    """Cholesky factor, with a jitter of 1e-12 x the mean diagonal if S is singular."""
+    L, info = torch.linalg.cholesky_ex(S)
+    if int(info) == 0:
+        return L
+    scale = float(torch.diagonal(S).mean().clamp_min(1e-300))
+    eye = torch.eye(S.shape[0], dtype=S.dtype, device=S.device)
+    for jitter in (1e-12, 1e-10, 1e-8):
+        L, info = torch.linalg.cholesky_ex(S + jitter * scale * eye)
+        if int(info) == 0:
+            return L
+    raise UserInputError(
+        f"combining ProMPs: {what} is not positive definite; refit the primitive with a "
+        "larger sigma_w_reg."
+    )
+
+
+def blend(a: ProMP, b: ProMP, at: float = 0.5, width: float = 0.2) -> ProMP:
+    """From primitive ``a`` into ``b`` around phase ``at`` (module docstring): the
+    co-activation with activations 1 - s and s, s the smoothstep over
+    [at - width / 2, at + width / 2].
+
+    Args:
+        a, b: ProMPs with the same DoFs and duration (b is projected onto a's basis if
+            their bases differ).
+        at: phase of the switch's middle, in [0, 1] [-].
+        width: phase over which the switch happens, > 0 [-].
+    """
+    where = "blend"
+    try:
+        at, width = float(at), float(width)
+    except (TypeError, ValueError):
+        raise UserInputError(
+            f"{where}: at and width must be numbers, got {at!r}, {width!r}."
+        ) from None
+    if not 0.0 <= at <= 1.0:
+        raise UserInputError(f"{where}: at={at} must be a phase in [0, 1].")
+    if not 0.0 < width <= 2.0:
+        raise UserInputError(f"{where}: width={width} must be in (0, 2] (a span of phase).")
+    return coactivate(
+        [a, b],
+        [lambda z: 1.0 - smoothstep(z, at, width), lambda z: smoothstep(z, at, width)],
+    )
+
+
+def _end_rows(p: ProMP, phase: float) -> Tensor:
+    """(2D, M) rows observing position and velocity [unit/s] at ``phase``."""
+    z = torch.tensor([phase], dtype=p.dtype, device=p.device)
+    return p.basis_matrix(z, dz_dt=p.phase_speed)
+
+
+def sequence(a: ProMP, b: ProMP) -> ProMP:
+    """``b`` after ``a`` (module docstring): one ProMP of duration a.duration + b.duration
+    on a `SequenceBasis`, a unchanged, b conditioned on a's end position and velocity.
+
+    Args:
+        a, b: stroke ProMPs with the same DoFs (any bases and durations).
+    """
+    where = "sequence"
+    for name, p in (("a", a), ("b", b)):
+        if not isinstance(p, ProMP):
+            raise UserInputError(f"{where}: {name} must be a ProMP, got {type(p).__name__}.")
+        if isinstance(p.basis, VonMisesBasis):
+            raise UserInputError(
+                f"{where}: {name} is rhythmic (von Mises basis); only stroke primitives, "
+                "which end, can be sequenced."
+            )
+    if a.n_dofs != b.n_dofs:
+        raise UserInputError(
+            f"{where}: a has {a.n_dofs} DoFs and b {b.n_dofs}; sequence primitives of one space."
+        )
+    b = b.to(device=a.device, dtype=a.dtype)
+    D, Ja, Jb = a.n_dofs, a.n_basis, b.n_basis  # noqa: N806
+    Ha, Hb = _end_rows(a, 1.0), _end_rows(b, 0.0)  # (2D, Ma), (2D, Mb)
+    Sa, Sb = a.sigma_w, b.sigma_w
+    HSb = Hb @ Sb
+    prior = _sym(HSb @ Hb.T)
+    R = torch.diag(_JOIN_NOISE * torch.diagonal(prior).clamp_min(1e-300))
+    Lc = _factor(_sym(prior + R), "the start state's covariance of b")
+    K = torch.cholesky_solve(HSb, Lc).T  # (Mb, 2D): b's weights given its start state
+    eye = torch.eye(Sb.shape[0], dtype=a.dtype, device=a.device)
+    IKH = eye - K @ Hb
+    mu_b = IKH @ b.mu_w + K @ (Ha @ a.mu_w)
+    S_bb = IKH @ Sb @ IKH.T + K @ (Ha @ Sa @ Ha.T + R) @ K.T
+    S_ba = K @ Ha @ Sa  # cov(w_b, w_a)
+    # DoF-major layout of the joined weights: DoF d holds [w_a (Ja), w_b (Jb)]
+    J = Ja + Jb  # noqa: N806
+    ia = (torch.arange(D)[:, None] * J + torch.arange(Ja)[None, :]).reshape(-1)
+    ib = (torch.arange(D)[:, None] * J + Ja + torch.arange(Jb)[None, :]).reshape(-1)
+    ia, ib = ia.to(a.device), ib.to(a.device)
+    mu = a.mu_w.new_zeros(D * J)
+    mu[ia], mu[ib] = a.mu_w, mu_b
+    S = a.mu_w.new_zeros(D * J, D * J)
+    S[ia[:, None], ia[None, :]] = Sa
+    S[ib[:, None], ib[None, :]] = S_bb
+    S[ib[:, None], ia[None, :]] = S_ba
+    S[ia[:, None], ib[None, :]] = S_ba.T
+    total = a.duration + b.duration
+    basis = SequenceBasis(a.basis, b.basis, a.duration / total)
+    sigma_y = torch.maximum(a.sigma_y, b.sigma_y)
+    return ProMP._from_parts(basis, mu, _sym(S), sigma_y, D, total)
