@@ -89,7 +89,7 @@ def coactivation(seed: int) -> dict:
             row[f"{name}_free_{k}"] = float(collision_free(x, sdf, 0.0).double().mean())
         row[f"{name}_free"] = float(collision_free(x, both.sdf, 0.0).double().mean())
         row[f"{name}_mean_offset_mm"] = float((q.mean - d.mean).norm(dim=-1).max())
-        row[f"{name}_jerk_ratio"] = mean_squared_jerk(x) / reference_jerk
+        row[f"{name}_jerk_ratio"] = float(mean_squared_jerk(x) / reference_jerk)
     return row | {
         "_promps": promps,
         "_product": product,

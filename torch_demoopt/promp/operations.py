@@ -127,6 +127,15 @@ def on_basis(promp: ProMP, basis) -> ProMP:
     return out.time_scaled(promp.duration)
 
 
+def _one_each(values, n: int, what: str, where: str) -> list:
+    """`values` as a list of one per primitive (None: all 1)."""
+    if values is None:
+        return [1.0] * n
+    if isinstance(values, (str, bytes)) or len(values) != n:
+        raise UserInputError(f"{where}: give one {what} per primitive ({n}), got {values!r}.")
+    return list(values)
+
+
 def _activation_values(a: Activation, z: Tensor, index: int, where: str) -> Tensor:
     if callable(a):
         try:
@@ -174,12 +183,7 @@ def coactivate(promps: Sequence[ProMP], activations: Sequence[Activation] | None
     """
     where = "coactivate"
     promps = _check_compatible(promps, where)
-    if activations is None:
-        activations = [1.0] * len(promps)
-    if isinstance(activations, (str, bytes)) or len(activations) != len(promps):
-        raise UserInputError(
-            f"{where}: give one activation per primitive ({len(promps)}), got {activations!r}."
-        )
+    activations = _one_each(activations, len(promps), "activation", where)
     basis = promps[0].basis
     promps = [on_basis(p, basis) for p in promps]
     D = promps[0].n_dofs  # noqa: N806
@@ -222,12 +226,7 @@ def superpose(
     if not isinstance(prior, ProMP):
         raise UserInputError(f"{where}: prior must be a ProMP, got {type(prior).__name__}.")
     promps = _check_compatible(promps, where)
-    if weights is None:
-        weights = [1.0] * len(promps)
-    if isinstance(weights, (str, bytes)) or len(weights) != len(promps):
-        raise UserInputError(
-            f"{where}: give one weight per primitive ({len(promps)}), got {weights!r}."
-        )
+    weights = _one_each(weights, len(promps), "weight", where)
     prior = _check_compatible([prior, *promps], where)[0]
     promps = [on_basis(p.to(device=prior.device, dtype=prior.dtype), prior.basis) for p in promps]
     z = prior.basis.centres.to(dtype=prior.dtype, device=prior.device).clamp(0.0, 1.0)
