@@ -48,16 +48,18 @@ HERE = Path(__file__).resolve().parent
 SEEDS = (0, 1)
 QUIET = ("logger.figures=false", "logger.tensorboard=false", "logger.progress=false")
 PHASES = (0.375, 0.7)  # where the two circles sit on heee's demo mean
+# farther apart: detours that do not overlap in time
+PLACEMENTS = ((0.2, 0.8), (0.25, 0.75), (0.3, 0.7), PHASES)
 
 
 def _circle(phase: float) -> str:
     return f"{{kind: circle, center: null, on_demo_mean: {phase}, radius: 3.0}}"
 
 
-def coactivation(seed: int) -> dict:
+def coactivation(seed: int, phases: tuple[float, float] = PHASES) -> dict:
     """Two heee primitives, each optimised around its own circle, and their products."""
     promps, finals, sdfs = [], [], []
-    for phase in PHASES:
+    for phase in phases:
         out = run(
             compose("task=letter", f"seed={seed}", f"scene.obstacles=[{_circle(phase)}]", *QUIET)
         )
@@ -67,7 +69,7 @@ def coactivation(seed: int) -> dict:
     demos = promp_from_distribution(out.result.demos)  # d: the same for both runs
     both = build_problem(
         compose(
-            "task=letter", "scene.obstacles=[" + ", ".join(_circle(p) for p in PHASES) + "]", *QUIET
+            "task=letter", "scene.obstacles=[" + ", ".join(_circle(p) for p in phases) + "]", *QUIET
         )
     )
     T = finals[0].T  # noqa: N806
@@ -76,7 +78,7 @@ def coactivation(seed: int) -> dict:
     g = torch.Generator().manual_seed(seed + 1)
     d = trajectory_gaussian(demos, T)
     reference_jerk = mean_squared_jerk(d.sample(1000, g))
-    row = {"seed": seed}
+    row = {"seed": seed, "phases": list(phases)}
     for name, p in (
         ("first", promps[0]),
         ("second", promps[1]),
@@ -303,6 +305,11 @@ def _co_cells(r: dict) -> list[dict]:
 def main() -> None:
     torch.set_num_threads(1)
     co_rows = [coactivation(s) for s in SEEDS]
+    placements = [
+        {k: v for k, v in coactivation(s, ph).items() if not k.startswith("_")}
+        for ph in PLACEMENTS[:-1]
+        for s in SEEDS
+    ] + [{k: v for k, v in r.items() if not k.startswith("_")} for r in co_rows]
     switch_rows = [goal_switch(s, joint) for joint in (False, True) for s in SEEDS]
     row_seq, row_scale, extra = sequencing_and_scaling()
     _figure(co_rows[0], switch_rows[0], extra, HERE / "promp_operations.png")
@@ -314,6 +321,7 @@ def main() -> None:
         "machine": machine_info(),
         "source": source_fingerprint(),
         "coactivation": public(co_rows),
+        "placements": placements,
         "goal_switch": public(switch_rows),
         "sequence": row_seq,
         "time_scaling": row_scale,
@@ -334,6 +342,29 @@ def main() -> None:
         "both primitives' changes to the demos' ProMP.",
         "",
         markdown_table([c for r in public(co_rows) for c in _co_cells(r)], CO_COLUMNS),
+        "",
+        "Circle placements (phases on the demo mean): the two detours overlap in time for",
+        "0.375 / 0.7 (the first primitive shifts steps 6-26 of 41, the second 16-40, and",
+        "where both shift the shifts add); farther apart they do not. Collision-free against",
+        "both circles:",
+        "",
+        markdown_table(
+            [
+                {
+                    "phases": " / ".join(f"{p:g}" for p in r["phases"]),
+                    "seed": r["seed"],
+                    "product": r["product_free"],
+                    "superposed": r["superposed_free"],
+                }
+                for r in placements
+            ],
+            [
+                ("phases", "circles at phases"),
+                ("seed", "seed"),
+                ("product", "product (1, 1)"),
+                ("superposed", "superposed"),
+            ],
+        ),
         "",
         "## Goal switch: pick-and-place D, box 2 -> box 4 at phase 0.5",
         "",
