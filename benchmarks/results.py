@@ -49,6 +49,11 @@ REPORTS = (
     ("warm_start.md", "Warm starts and the online loop", "warm_start.py"),
     ("sdf_update.md", "Incremental point-cloud distance field", "sdf_update.py"),
     ("pick_place_timing.md", "Conditioning and scene timing", "pick_place_timing.py"),
+    (
+        "promp_operations.md",
+        "Combining primitives: products, goal switches, sequences",
+        "promp_operations.py",
+    ),
 )
 
 
@@ -142,6 +147,20 @@ def summary_rows() -> list[list[str]]:
                 _span([r.get("variance_ratio_distant") for r in k.values()]),
                 _span([r["optimize_seconds"] for r in k.values()], "{:.0f}") + " s (optimisation)",
                 "`joint_space.md`",
+            ]
+        )
+    ops = _load("promp_operations.json")
+    if ops:
+        sw = ops["goal_switch"]
+        rows.append(
+            [
+                "goal switch box 2 -> 4 mid-motion, D (task space; KUKA joint space)",
+                f"min {min(r['collision_free_rate'] for r in sw):.3f}",
+                "",
+                _span([r["jerk_ratio"] for r in sw]),
+                "",
+                f"max step ratio <= {max(r['max_step_ratio'] for r in sw):.2f}",
+                "`promp_operations.md`",
             ]
         )
     res = _load("results.json")

@@ -1,5 +1,6 @@
-"""Combining ProMPs: co-activation, blending and sequencing (seed section 2.5.2 and its
-Fig. 2.4, after Paraschos et al., "Probabilistic Movement Primitives", NIPS 2013).
+"""Combining ProMPs: co-activation, blending, sequencing and superposing (seed section
+2.5.2 and its Fig. 2.4, after Paraschos et al., "Probabilistic Movement Primitives", NIPS
+2013). The choices and what was measured: docs/design-notes.md, "Combining primitives".
 
 **Co-activation** (`coactivate`) is the product of K primitives with activations
 alpha_i in [0, 1]: p*(w) ∝ prod_i p_i(w)^alpha_i. For constant activations this is a
@@ -8,45 +9,36 @@ Sigma* sum_i alpha_i Sigma_i^-1 mu_i, exact when the primitives share their basi
 on different bases are first projected onto the first one's through their trajectory
 distributions, eq. 2.15, then `ProMP.from_gaussian`).
 
-**Superposition** (`superpose`). Primitives optimised from the same demonstrations are
-each d changed near its own obstacle and d elsewhere. Their product counts d twice and,
-where only one primitive moved, averages its detour with the other's undisturbed path
-(heee with two circles: 0.39 of the product's samples clear the second circle). Dividing
-the shared d out of the product (precision Lambda_1 + Lambda_2 - Lambda_d) is no remedy:
-a primitive's spread, A Sigma_d A with a per-step scale a(t) <= 1, is not below d's in every
-direction (a scale varying along the path widens the differences between neighbouring
-steps, 6.5 x d's variance in one direction on heee), so that precision is nearly singular
-and the mean left the letter by 69 mm (docs/design-notes.md). `superpose` applies the
-primitives' changes to d instead, in the form the optimiser makes them
-(optim/deformation.py): each primitive i is read as a mean shift delta_i = mu_i - mu_d and a
-per-weight scale s_i = sqrt(diag Sigma_i / diag Sigma_d) of d's spread, and the result is
-
-    mu* = mu_d + sum_i alpha_i delta_i,   Sigma* = S* Sigma_d S*,  S* = diag(prod_i s_i^alpha_i),
-
-exact for primitives of that form (each a shift and a diagonal scale of d), d's correlations
-kept, positive definite by construction. Where only primitive i moved, it is primitive i.
-
-**Time-varying activations** alpha_i(z). Paraschos et al. multiply the primitives' per-step
-marginals, which drops the correlation across time that makes a primitive's samples
-smooth. Here each primitive's density is factored by the chain rule over its weights in the
-order of their basis centres c_1 < ... < c_J,
-
-    p_i(w) = prod_j p_i(w_j | w_<j)            (w_j: the D weights of centre j),
-
-and each factor is raised to the activation at its centre:
-p*(w) ∝ prod_i prod_j p_i(w_j | w_<j)^alpha_i(c_j). With Sigma_i = L_i L_i^T (Cholesky in
-centre order), log p_i(w) = -1/2 |L_i^-1 (w - mu_i)|^2 + const and the j-th factor is the
-j-th block of that sum, so p* is Gaussian with precision sum_i L_i^-T A_i L_i^-1
-(A_i = diag(alpha_i(c_j))), positive definite when at every centre some activation is > 0.
-It is the product of powers for constant activations; it is p itself for copies of p whose
-activations sum to 1; and where only primitive i is active after the others were, p* is
-p_i conditioned on the motion so far (the factors of the later weights integrate to 1, so
-the earlier ones keep their marginal). That last property is what a blend needs.
+**Time-varying activations** alpha_i(z): a causal product. Each primitive's density factors
+by the chain rule over its weights in the order of their basis centres c_1 < ... < c_J,
+p_i(w) = prod_j p_i(w_j | w_<j) (w_j: the D weights of centre j). Centre by centre, the next
+weights are drawn from q_j(w_j | w_<j) ∝ prod_i p_i(w_j | w_<j)^alpha_i(c_j), normalised:
+the activation-weighted product of what each primitive does next given the motion so far.
+With G_i = L_i^-1 (Sigma_i = L_i L_i^T in centre order, block lower triangular) that is the
+linear system Q w = h + e, e_j ~ N(0, Q_jj), Q = sum_i A_i G_i,jj^T G_i and
+h = sum_i A_i G_i,jj^T G_i mu_i (A_i: the activations per weight). Hence copies of p whose
+activations sum to 1 give p; the weights before a switch keep the first primitive's
+distribution exactly (each later factor integrates to 1); where only primitive i is active
+the result is p_i given the motion so far. (Paraschos et al. multiply the per-step
+marginals, which drops the correlation across time that keeps samples smooth.) Constant
+activations take the product above, not this path: with constant activations the two
+differ (the normalisers depend on the history).
 
 **Blending** (`blend`) switches from primitive a to b around phase ``at``: alpha_b(z) = s(z)
 and alpha_a = 1 - s, with s the quintic smoothstep rising over
 [at - width / 2, at + width / 2] (a sigmoid that is exactly 0 before and 1 after, so the
 blend is a exactly before the switch and b given the motion so far after it).
+
+**Superposition** (`superpose`) is for primitives that are each a change of the same
+prior d (optimised from the same demonstrations around different obstacles), where their
+product would count d twice and average each detour with the other's undisturbed path.
+Each primitive is read as the optimiser makes it (optim/deformation.py): a mean shift
+delta_i = mu_i - mu_d and a per-weight scale s_i = sqrt(diag Sigma_i / diag Sigma_d) of d's
+spread; the result is
+
+    mu* = mu_d + sum_i alpha_i delta_i,   Sigma* = S* Sigma_d S*,  S* = diag(prod_i s_i^alpha_i),
+
+exact for primitives of that form, d's correlations kept, positive definite by construction.
 
 **Sequencing** (`sequence`) runs b after a: the joined primitive lives on a `SequenceBasis`
 (a's basis over the first a.duration / (a.duration + b.duration) of the phase, b's over the
