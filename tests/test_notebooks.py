@@ -27,6 +27,7 @@ def test_the_notebooks_are_there():
         "02_promp_conditioning.ipynb",
         "03_kuka_joint_space.ipynb",
         "04_reading_a_sweep.ipynb",
+        "05_combining_primitives.ipynb",
     ):
         assert want in names
 

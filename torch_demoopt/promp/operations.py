@@ -38,7 +38,10 @@ spread; the result is
 
     mu* = mu_d + sum_i alpha_i delta_i,   Sigma* = S* Sigma_d S*,  S* = diag(prod_i s_i^alpha_i),
 
-exact for primitives of that form, d's correlations kept, positive definite by construction.
+exact for primitives whose weights are of that form, d's correlations kept, positive
+definite by construction. The ProMP of an optimised distribution is of that form in
+trajectory space and nearly so in its weights (the projection onto overlapping basis
+functions mixes neighbouring scales).
 
 **Sequencing** (`sequence`) runs b after a: the joined primitive lives on a `SequenceBasis`
 (a's basis over the first a.duration / (a.duration + b.duration) of the phase, b's over the
