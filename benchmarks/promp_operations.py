@@ -160,20 +160,26 @@ def sequencing_and_scaling() -> tuple[dict, dict, dict]:
     heee = promp_from_distribution(run(compose("task=letter", *QUIET)).result.final)
     angle_problem = build_problem(compose("task=letter", "task.shape=Angle", "scene=empty", *QUIET))
     angle = promp_from_distribution(angle_problem.demo_dist)
+    rows_seq = []
+    for fade in (None, 0.2):
+        seq = sequence(heee, angle, fade=fade)
+        row = {
+            "first": "heee (optimised)",
+            "second": "Angle (demos)",
+            "fade": fade,
+            **_junction(seq, heee, angle),
+        }
+        # the second letter against alone: spread, and how far its mean moved after the
+        # first half of it (conditioning moves all of it, a fade only its start)
+        z = linear_phase(101, dtype=seq.dtype)
+        split = seq.basis.split
+        m_seq, var_seq = seq.marginals(split + (1.0 - split) * z)
+        m_alone, var_alone = angle.marginals(z)
+        row["second_max_std_in_sequence_mm"] = float(var_seq.sqrt().max())
+        row["second_max_std_alone_mm"] = float(var_alone.sqrt().max())
+        row["second_half_mean_moved_mm"] = float((m_seq - m_alone)[50:].norm(dim=-1).max())
+        rows_seq.append(row)
     seq = sequence(heee, angle)
-    row_seq = {
-        "first": "heee (optimised)",
-        "second": "Angle (demos)",
-        **_junction(seq, heee, angle),
-    }
-    # the second letter's spread in the sequence against alone: it starts from the first's
-    # end state, whatever spread that has
-    z = linear_phase(101, dtype=seq.dtype)
-    split = seq.basis.split
-    _, var_seq = seq.marginals(split + (1.0 - split) * z)
-    _, var_alone = angle.marginals(z)
-    row_seq["second_max_std_in_sequence_mm"] = float(var_seq.sqrt().max())
-    row_seq["second_max_std_alone_mm"] = float(var_alone.sqrt().max())
     T = 41  # noqa: N806
     slow = heee.time_scaled(2.0)
     t = torch.linspace(0.0, slow.duration, 2 * T - 1, dtype=heee.dtype)
@@ -187,7 +193,7 @@ def sequencing_and_scaling() -> tuple[dict, dict, dict]:
         "velocity_max_abs_error_mm_s": float((m_slow[::2, D:] - m[:, D:] / 2).abs().max()),
         "velocity_ratio_median": float((m_slow[::2, D:] / m[:, D:]).median()),
     }
-    return row_seq, row_scale, {"seq": seq, "heee": heee, "slow": slow}
+    return rows_seq, row_scale, {"seq": seq, "heee": heee, "slow": slow}
 
 
 def _figure(co: dict, switch: dict, extra: dict, path: Path) -> None:
@@ -311,7 +317,7 @@ def main() -> None:
         for s in SEEDS
     ] + [{k: v for k, v in r.items() if not k.startswith("_")} for r in co_rows]
     switch_rows = [goal_switch(s, joint) for joint in (False, True) for s in SEEDS]
-    row_seq, row_scale, extra = sequencing_and_scaling()
+    rows_seq, row_scale, extra = sequencing_and_scaling()
     _figure(co_rows[0], switch_rows[0], extra, HERE / "promp_operations.png")
 
     def public(rows):
@@ -323,7 +329,7 @@ def main() -> None:
         "coactivation": public(co_rows),
         "placements": placements,
         "goal_switch": public(switch_rows),
-        "sequence": row_seq,
+        "sequence": rows_seq,
         "time_scaling": row_scale,
     }
     (HERE / "promp_operations.json").write_text(json.dumps(report, indent=2) + "\n")
@@ -386,15 +392,25 @@ def main() -> None:
         "",
         "## Sequence: heee (optimised), then Angle (demos)",
         "",
-        "Gaps at the junction over the path scale "
-        f"({row_seq['path_scale_mm']:.1f} mm): mean position {row_seq['mean_position_gap']:.2g}, "
-        f"mean velocity {row_seq['mean_velocity_gap']:.2g}; 1000 samples: position "
-        f"{row_seq['samples_position_gap']:.2g}, velocity {row_seq['samples_velocity_gap']:.2g}. "
-        "The second letter's largest std in the sequence "
-        f"{row_seq['second_max_std_in_sequence_mm']:.1f} mm against "
-        f"{row_seq['second_max_std_alone_mm']:.1f} mm alone: it starts from the first "
-        "letter's end state, position and velocity, with that state's spread; acceleration "
-        "is not matched at the junction.",
+        "Gaps at the junction over the path scale (the mean's largest |coordinate|), of the",
+        "mean and of 1000 samples, in position and velocity; the second letter's largest std",
+        "in the sequence and alone, and how far its mean moved in its second half.",
+        "`fade=None`: the second conditioned on the first's end state; `fade=0.2`: the",
+        "difference absorbed over the first 20 % of the second. Acceleration is not matched.",
+        "",
+        markdown_table(
+            rows_seq,
+            [
+                ("fade", "fade"),
+                ("mean_position_gap", "mean position gap"),
+                ("mean_velocity_gap", "mean velocity gap"),
+                ("samples_position_gap", "samples position gap"),
+                ("samples_velocity_gap", "samples velocity gap"),
+                ("second_max_std_in_sequence_mm", "second's std in the sequence [mm]"),
+                ("second_max_std_alone_mm", "alone [mm]"),
+                ("second_half_mean_moved_mm", "its mean moved, second half [mm]"),
+            ],
+        ),
         "",
         "## Time scaling by 2 (heee)",
         "",

@@ -287,3 +287,26 @@ def test_superpose_refuses_bad_weights_and_a_missing_prior():
         superpose([p], None)
     with pytest.raises(UserInputError, match="one weight per primitive"):
         superpose([p, p], d, [1.0])
+
+
+def test_a_sequence_with_a_fade_leaves_the_second_as_it_is_after_the_fade():
+    """fade=0.3: every sample still joins in position and velocity, and past the fade (and
+    the basis' reach) the second part is b itself, mean and spread."""
+    a, b = _promp(1), _promp(2, J=30)
+    seq = sequence(a, b, fade=0.3)
+    w = seq.sample_weights(200, torch.Generator().manual_seed(0)).reshape(200, D, -1)
+    ends = a.basis_matrix(torch.ones(1, dtype=F64), dz_dt=a.phase_speed)
+    starts = b.basis_matrix(torch.zeros(1, dtype=F64), dz_dt=b.phase_speed)
+    left = w[:, :, :J].reshape(200, -1) @ ends.T
+    right = w[:, :, J:].reshape(200, -1) @ starts.T
+    assert float((left - right).abs().max()) <= 1e-6 * float(left.abs().max())
+    z = torch.linspace(0.5, 1.0, 26, dtype=F64)
+    r = seq.basis.split
+    m_seq, v_seq = seq.marginals(r + (1 - r) * z)
+    m_b, v_b = b.marginals(z)
+    # up to the ripple of the correction's projection onto b's basis
+    gap = float((ends @ a.mu_w - starts @ b.mu_w).abs().max())
+    assert_close(m_seq, m_b, rtol=0, atol=1e-4 * gap)
+    assert_close(v_seq, v_b, rtol=1e-3, atol=1e-9)
+    with pytest.raises(UserInputError, match="fade=1.5"):
+        sequence(a, b, fade=1.5)

@@ -336,14 +336,52 @@ def _end_rows(p: ProMP, phase: float) -> Tensor:
     return p.basis_matrix(z, dz_dt=p.phase_speed)
 
 
-def sequence(a: ProMP, b: ProMP) -> ProMP:
+def _fade_weights(b: ProMP, fade: float) -> Tensor:
+    """(Mb, 2D): weights of corrections c_k on b's basis, one per DoF and per position /
+    velocity, that change b's start state by the unit vector e_k and vanish after ``fade``
+    of b's phase: c(tau) = (1 - s(tau)) for a position, tau (1 - s(tau)) for a velocity
+    [unit/s], tau the time into b and s the smoothstep over [0, fade * b.duration];
+    projected onto b's basis (ridge operator) and made exact at the start."""
+    from torch_demoopt.promp.promp import ridge_operator
+
+    D, J = b.n_dofs, b.n_basis  # noqa: N806
+    T = max(200, 4 * J)  # noqa: N806
+    z = linear_phase(T, dtype=b.dtype, device=b.device)
+    tau = z * b.duration
+    horizon = fade * b.duration
+    keep = 1.0 - smoothstep(tau, horizon / 2, horizon)  # 1 at the start, 0 from `horizon`
+    A = ridge_operator(b.basis(z), 1e-9)  # (J, T)
+    shapes = torch.stack([A @ keep, A @ (tau * keep)])  # (2, J): position, velocity
+    F = b.mu_w.new_zeros(D * J, 2 * D)
+    for d in range(D):
+        F[d * J : (d + 1) * J, d] = shapes[0]
+        F[d * J : (d + 1) * J, D + d] = shapes[1]
+    Hb = _end_rows(b, 0.0)  # (2D, Mb)
+    return F @ torch.linalg.inv(Hb @ F)  # exactly the unit changes at the start
+
+
+def sequence(a: ProMP, b: ProMP, fade: float | None = None) -> ProMP:
     """``b`` after ``a`` (module docstring): one ProMP of duration a.duration + b.duration
-    on a `SequenceBasis`, a unchanged, b conditioned on a's end position and velocity.
+    on a `SequenceBasis`, a unchanged, b starting at a's end position and velocity.
 
     Args:
         a, b: stroke ProMPs with the same DoFs (any bases and durations).
+        fade: how b absorbs the difference between its start state and a's end state, per
+            sample. None: b conditioned on a's end state (its own correlations carry the
+            difference on, eqs. 2.16-2.19); a fraction of b's phase in (0, 1]: a smooth
+            correction that matches position and velocity at the junction and fades out
+            (quintic smoothstep) by then, b unchanged after it. Use a fade when a's end
+            state varies far more than b's start does: conditioning then extrapolates b's
+            correlations and widens b (measured: docs/design-notes.md).
     """
     where = "sequence"
+    if fade is not None:
+        try:
+            fade = float(fade)
+        except (TypeError, ValueError):
+            raise UserInputError(f"{where}: fade must be None or a number, got {fade!r}.") from None
+        if not 0.0 < fade <= 1.0:
+            raise UserInputError(f"{where}: fade={fade} must be in (0, 1] (a fraction of b).")
     for name, p in (("a", a), ("b", b)):
         if not isinstance(p, ProMP):
             raise UserInputError(f"{where}: {name} must be a ProMP, got {type(p).__name__}.")
@@ -363,8 +401,12 @@ def sequence(a: ProMP, b: ProMP) -> ProMP:
     HSb = Hb @ Sb
     prior = _sym(HSb @ Hb.T)
     R = torch.diag(_JOIN_NOISE * torch.diagonal(prior).clamp_min(1e-300))
-    Lc = _factor(_sym(prior + R), "the start state's covariance of b")
-    K = torch.cholesky_solve(HSb, Lc).T  # (Mb, 2D): b's weights given its start state
+    if fade is None:  # b's weights given its start state
+        Lc = _factor(_sym(prior + R), "the start state's covariance of b")
+        K = torch.cholesky_solve(HSb, Lc).T  # (Mb, 2D)
+    else:  # weights of a correction of the start state that fades out
+        K = _fade_weights(b, fade)
+        R = torch.zeros_like(R)
     eye = torch.eye(Sb.shape[0], dtype=a.dtype, device=a.device)
     IKH = eye - K @ Hb
     mu_b = IKH @ b.mu_w + K @ (Ha @ a.mu_w)
