@@ -248,6 +248,8 @@ _UNITS = {
     "variance_ratio_distant": "ratio",
     "jerk_ratio": "ratio",
     "max_step_ratio": "ratio",
+    "at": "phase",
+    "width": "phase",
     "ee_mean_max_deviation": "world",
     "ee_variance_ratio_far": "ratio",
     "ee_variance_ratio_distant": "ratio",
@@ -612,14 +614,16 @@ def combined_metrics(
     generator: torch.Generator | None = None,
     n_samples: int = 1000,
     parts: Sequence = (),
+    phase: float = 1.0,
 ) -> dict:
     """`conditioned_metrics` of any combined primitive (a blend, a product, a sequence,
     promp/operations.py) with its goal at the end, plus ``max_step_ratio``: the largest step
     of its mean over the largest step of the `parts`' means at the same T phases (a jump
-    where it switches shows as a ratio well above 1; null without parts).
+    where it switches shows as a ratio well above 1; null without parts). ``phase``: where
+    the goal is observed, as in `conditioned_metrics`.
     """
     out = conditioned_metrics(
-        combined, reference, goal, sdf, safety_radius, T, generator, n_samples
+        combined, reference, goal, sdf, safety_radius, T, generator, n_samples, phase
     )
     if parts:
         base = max(mean_max_step(p, T) for p in parts)

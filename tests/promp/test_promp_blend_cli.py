@@ -62,14 +62,18 @@ def test_the_blend_is_saved_and_drawn(blend_run):
     ("override", "message"),
     [
         ("promp.blend={from: 2}", "promp.blend.to=None must be a box number"),
-        ("promp.blend={from: 2, to: 9}", "promp.blend: promp.condition_on=\\[2, 9\\]"),
-        ("promp.blend={from: 2, to: 4, at: 1.5}", "promp.blend.at=1.5"),
+        ("promp.blend={from: 2, to: 9}", "promp.blend.to=9: box 9 does not exist"),
+        ("promp.blend={from: 2, to: 4, at: 1.5}", "would not start or not finish"),
+        ("promp.blend={from: 4, to: 2, at: 0.9, width: 2}", "from phase -0.1 to 1.9"),
+        ("promp.blend={}", "promp.blend.from=None must be a box number"),
+        (["promp.blend={from: 2, to: 4, at: 0.5}", "promp.phase=0.4"], "promp.phase=0.4"),
         ("promp.blend={from: 2, to: 4, speed: 1}", "unknown key\\(s\\) \\['speed'\\]"),
         ("promp.blend={from: 4, to: 4}", "to itself"),
     ],
 )
 def test_bad_blends_fail_before_the_run_with_one_line(tmp_path, override, message):
-    proc = run_job([*TINY, override], cwd=tmp_path)
+    overrides = override if isinstance(override, list) else [override]
+    proc = run_job([*TINY, *overrides], cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert re.search(message, proc.stderr), proc.stderr
     assert proc.stderr.count("\n") == 1

@@ -136,8 +136,12 @@ def test_the_smoothstep_is_exactly_off_then_on_and_flat_at_both_ends():
         (lambda a, b: coactivate([a, _promp(5, basis=VonMisesBasis(J))]), "mismatched bases"),
         (lambda a, b: coactivate([a, b.time_scaled(2.0)]), "different durations"),
         (lambda a, b: coactivate(a), "list of ProMPs"),
-        (lambda a, b: blend(a, b, at=1.5), "at=1.5"),
-        (lambda a, b: blend(a, b, width=0.0), "width=0.0"),
+        (lambda a, b: blend(a, b, at=1.5), "would not start or not finish"),
+        (lambda a, b: blend(a, b, at=0.95, width=0.2), "would not start or not finish"),
+        (lambda a, b: blend(a, b, width=0.0), "width=0 must be > 0"),
+        (lambda a, b: coactivate(iter([])), "non-empty list"),
+        (lambda a, b: sequence(a, b, fade=0.05), "shorter than two of b's basis spacings"),
+        (lambda a, b: superpose([a], b, [2.0]), "weight 0 has values"),
         (lambda a, b: sequence(a, _promp(5, basis=VonMisesBasis(J))), "rhythmic"),
         (lambda a, b: a.time_scaled(-1.0), "factor must be finite and > 0"),
         (lambda a, b: ProMP(a.basis, a.mu_w, a.sigma_w, 1e-6, D, duration=-2.0), "duration"),
@@ -310,3 +314,39 @@ def test_a_sequence_with_a_fade_leaves_the_second_as_it_is_after_the_fade():
     assert_close(v_seq, v_b, rtol=1e-3, atol=1e-9)
     with pytest.raises(UserInputError, match="fade=1.5"):
         sequence(a, b, fade=1.5)
+
+
+def test_a_primitive_without_spread_is_certainty_or_refused_never_nan():
+    a = _promp(1)
+    flat = ProMP(a.basis, a.mu_w + 1.0, torch.zeros_like(a.sigma_w), 1e-6, D)
+    both = coactivate([a, flat])  # a certain primitive wins the product
+    assert_close(both.mu_w, flat.mu_w, rtol=0, atol=1e-12)
+    with pytest.raises(UserInputError, match="without any spread"):
+        blend(a, flat)  # its conditionals are undefined
+
+
+def test_float32_primitives_combine_as_accurately_as_float64():
+    """The algebra runs in float64 (goal-pinned covariances are nearly singular); the
+    result comes back in the caller's dtype."""
+    goal = torch.tensor([3.0, -2.0], dtype=F64)
+    a = _promp(1, J=30).condition(1.0, goal, sigma_obs=1e-6)
+    b = _promp(2, J=30).condition(1.0, -goal, sigma_obs=1e-6)
+    a32, b32 = a.to(dtype=torch.float32), b.to(dtype=torch.float32)
+    # the same inputs in float64: what float32 rounding of the inputs leaves
+    a64, b64 = a32.to(dtype=F64), b32.to(dtype=F64)
+    for op in (lambda x, y: blend(x, y), lambda x, y: coactivate([x, y]), sequence):
+        out = op(a32, b32)
+        assert out.dtype == torch.float32
+        assert_close(out.mu_w.double(), op(a64, b64).mu_w, rtol=0, atol=1e-5)
+
+
+def test_projecting_onto_another_basis_does_not_count_the_noise_twice():
+    from torch_demoopt.promp import on_basis
+
+    a = _promp(1)
+    a = ProMP(a.basis, a.mu_w, a.sigma_w, 0.1, D)  # a large sigma_y
+    near = GaussianBasis(J, width=a.basis.width * 1.001)
+    z = linear_phase(60, dtype=F64)
+    _, var = a.marginals(z)
+    _, var_on = on_basis(a, near).marginals(z)
+    assert float((var_on / var - 1).abs().max()) < 0.02  # was up to 16 % with the noise twice

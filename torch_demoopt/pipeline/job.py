@@ -134,10 +134,10 @@ def prepare(cfg) -> tuple[Any, dict]:
 def _check_promp_stage(conf, problem) -> None:
     """The ProMP stage's settings against the task: goals that exist, and a goal switch
     (``promp.blend``) only where the stage runs."""
-    from torch_demoopt.promp.pipeline import blend_settings, check_goal_ids
+    from torch_demoopt.promp.pipeline import blend_settings, check_blend_goals, check_goal_ids
 
     goals = getattr(problem, "goals", None)
-    if conf.promp.blend and (goals is None or not conf.promp.enabled):
+    if conf.promp.blend is not None and (goals is None or not conf.promp.enabled):
         why = "this task has no goals" if goals is None else "promp.enabled=false"
         raise UserInputError(
             f"promp.blend switches between boxes of the ProMP stage, which does not run here "
@@ -147,12 +147,8 @@ def _check_promp_stage(conf, problem) -> None:
         return
     conf.promp.validate()
     check_goal_ids(conf.promp.condition_on, goals.shape[0])
-    if conf.promp.blend:
-        settings = blend_settings(conf.promp.blend)
-        try:
-            check_goal_ids([settings["from"], settings["to"]], goals.shape[0])
-        except UserInputError as err:
-            raise UserInputError(f"promp.blend: {err}") from None
+    if conf.promp.blend is not None:
+        check_blend_goals(blend_settings(conf.promp.blend, conf.promp.phase), goals.shape[0])
 
 
 def run(config, run_dir: str | os.PathLike | None = None) -> RunOutput:
@@ -517,13 +513,15 @@ def joint_promp_stage(conf, jt, result, metrics: dict, tb, device):
                 key,
             )
     _record_conditioned(metrics, cond, stage, tb, "joint-space conditioning", _joint_summary)
-    if conf.promp.blend:
+    if conf.promp.blend is not None:
         from torch_demoopt.promp.pipeline import blend_settings
         from torch_demoopt.tasks.joint_promp import joint_blend
 
-        settings = blend_settings(conf.promp.blend)
-        m = joint_blend(jt.joint, stage, settings, result.final.T, g, conf.promp.samples)
-        _record_blend(metrics, m, tb, f"{settings['at']:g}")
+        settings = blend_settings(conf.promp.blend, conf.promp.phase)
+        m = joint_blend(
+            jt.joint, stage, settings, result.final.T, g, conf.promp.samples, conf.promp.phase
+        )
+        _record_blend(metrics, m, tb, f"{settings['at']:g}", jt.task.demos.units)
     return stage
 
 
@@ -576,9 +574,8 @@ def promp_stage(conf, problem, result, metrics: dict, tb, device):
         _log_findings(cond[key], key)
     _record_conditioned(metrics, cond, stage, tb, "conditioning", _task_summary)
     if stage.blend is not None:
-        _record_blend(
-            metrics, _task_blend(conf, problem, stage, T, g), tb, f"{stage.blend['at']:g}"
-        )
+        m = _task_blend(conf, problem, stage, T, g)
+        _record_blend(metrics, m, tb, f"{stage.blend['at']:g}", problem.demos.units)
     return stage
 
 
@@ -601,23 +598,31 @@ def _task_blend(conf, problem, stage, T: int, g) -> dict:  # noqa: N803
         g,
         conf.promp.samples,
         parts,
+        conf.promp.phase,
     )
     return {**settings, **m}
 
 
-def _record_blend(metrics: dict, m: dict, tb, at: str) -> None:
-    """``metrics["blend"]`` = m, its numbers to TensorBoard (``blend/...``), one log line."""
+def _record_blend(metrics: dict, m: dict, tb, at: str, unit: str) -> None:
+    """``metrics["blend"]`` = m, its numbers to TensorBoard (``blend/...``, the settings
+    left out), one log line (`unit`: the task-space unit of the goal error)."""
     _log_findings(m, "blend")
     metrics["blend"] = m
-    tb.log_scalars(0, {f"blend/{k}": v for k, v in m.items() if isinstance(v, float)})
+    settings = ("from", "to", "at", "width")
+    tb.log_scalars(
+        0,
+        {f"blend/{k}": v for k, v in m.items() if isinstance(v, float) and k not in settings},
+    )
     error = m.get("goal_error", m.get("ee_goal_error"))
     log.info(
-        "blend box %s -> box %s at phase %s: collision_free=%s, goal_error=%s m, max_step_ratio=%s",
+        "blend box %s -> box %s at phase %s: collision_free=%s, goal_error=%s %s, "
+        "max_step_ratio=%s",
         m["from"],
         m["to"],
         at,
         m["collision_free_rate"],
         None if error is None else f"{error:.2g}",
+        unit,
         None if m["max_step_ratio"] is None else f"{m['max_step_ratio']:.2f}",
     )
 

@@ -261,7 +261,9 @@ class SequenceBasis(Basis):
     ``[0, phi_second((z - split) / (1 - split))]`` from it on, so ``J = J_1 + J_2`` and the
     weights of a DoF are the first primitive's followed by the second's. The derivative
     carries the inner phases' speeds ``1 / split`` and ``1 / (1 - split)``. Its centres (for
-    activations) are the parts' centres mapped the same way.
+    activations) are the parts' centres mapped the same way; the Gaussian bases' outer
+    centres lie beyond their [0, 1], so near the split the two parts' centres interleave and
+    an order by centres (`promp.operations.coactivate`) is temporal only up to that margin.
 
     Args:
         first, second: the parts, Gaussian or sequence bases (not rhythmic).

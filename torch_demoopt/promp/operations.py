@@ -65,13 +65,38 @@ from torch_demoopt.errors import UserInputError
 from torch_demoopt.promp.basis import SequenceBasis, VonMisesBasis, linear_phase
 from torch_demoopt.promp.promp import ProMP, _sym
 
-__all__ = ["blend", "coactivate", "on_basis", "sequence", "smoothstep", "superpose"]
+__all__ = [
+    "blend",
+    "check_switch",
+    "coactivate",
+    "on_basis",
+    "sequence",
+    "smoothstep",
+    "superpose",
+]
 
 Activation = float | Callable[[Tensor], Tensor]
 
 # relative size of the observation noise that joins a sequence (of the observed state's
 # prior variance): small enough for a joint continuous to 1e-6, large enough to factor
 _JOIN_NOISE = 1e-12
+
+
+def check_switch(at: float, width: float, where: str) -> None:
+    """A switch over [at - width / 2, at + width / 2] that lies inside [0, 1].
+
+    Raises:
+        UserInputError: it does not (it would not start or not finish), or width <= 0.
+    """
+    if not width > 0.0:
+        raise UserInputError(f"{where}: width={width:g} must be > 0 (a span of phase).")
+    start, end = at - width / 2, at + width / 2
+    if start < -1e-12 or end > 1.0 + 1e-12:
+        raise UserInputError(
+            f"{where}: a switch at={at:g} over width={width:g} runs from phase {start:g} to "
+            f"{end:g}, outside [0, 1], so it would not start or not finish; keep "
+            "width / 2 <= at <= 1 - width / 2."
+        )
 
 
 def smoothstep(z: Tensor, at: float, width: float) -> Tensor:
@@ -81,8 +106,17 @@ def smoothstep(z: Tensor, at: float, width: float) -> Tensor:
     return u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
 
 
-def _check_compatible(promps: Sequence[ProMP], where: str) -> list[ProMP]:
-    if isinstance(promps, ProMP) or not promps:
+def _check_compatible(promps: Sequence[ProMP], where: str) -> tuple[list[ProMP], torch.dtype]:
+    """The primitives as a list, checked to combine, in float64 on the first one's device
+    (the algebra of nearly singular, goal-pinned covariances needs it), and the first one's
+    dtype (the result's)."""
+    if isinstance(promps, ProMP):
+        raise UserInputError(f"{where}: pass a non-empty list of ProMPs.")
+    try:
+        promps = list(promps)
+    except TypeError:
+        raise UserInputError(f"{where}: pass a non-empty list of ProMPs.") from None
+    if not promps:
         raise UserInputError(f"{where}: pass a non-empty list of ProMPs.")
     bad = [type(p).__name__ for p in promps if not isinstance(p, ProMP)]
     if bad:
@@ -106,19 +140,21 @@ def _check_compatible(promps: Sequence[ProMP], where: str) -> list[ProMP]:
             f"{where}: the primitives run for different durations {durations} s; combine "
             "them at a common speed (ProMP.time_scaled) first."
         )
-    return [p.to(device=first.device, dtype=first.dtype) for p in promps]
+    return [p.to(device=first.device, dtype=torch.float64) for p in promps], first.dtype
 
 
 def on_basis(promp: ProMP, basis) -> ProMP:
     """``promp`` on another basis of the same kind: itself if the bases are equal, else the
-    projection of its trajectory distribution (eq. 2.15) at max(100, 4 J) phases
-    (`ProMP.from_gaussian`, the noise sigma_y kept)."""
+    projection of its noise-free trajectory distribution Psi Sigma_w Psi^T (eq. 2.15
+    without sigma_y, which it keeps as its own) at max(100, 4 J) phases
+    (`ProMP.from_gaussian`, a relative regulariser of 1e-12 only)."""
     if promp.basis == basis:
         return promp
     T = max(100, 4 * max(promp.n_basis, basis.n_basis))  # noqa: N806
     z = linear_phase(T, dtype=promp.dtype, device=promp.device)
     mean, cov = promp.trajectory_distribution(z)
-    out = ProMP.from_gaussian(mean, cov, basis, z=z, sigma_y=promp.sigma_y)
+    cov = cov - torch.diag(promp.sigma_y.repeat(T))
+    out = ProMP.from_gaussian(mean, cov, basis, z=z, sigma_y=promp.sigma_y, sigma_w_reg=1e-12)
     return out.time_scaled(promp.duration)
 
 
@@ -131,19 +167,21 @@ def _one_each(values, n: int, what: str, where: str) -> list:
     return list(values)
 
 
-def _activation_values(a: Activation, z: Tensor, index: int, where: str) -> Tensor:
+def _activation_values(
+    a: Activation, z: Tensor, index: int, where: str, what: str = "activation"
+) -> Tensor:
     if callable(a):
         try:
             v = torch.as_tensor(a(z), dtype=z.dtype, device=z.device)
         except Exception as err:  # a user's callable may fail in any way
             raise UserInputError(
-                f"{where}: activation {index} failed on the phases ({type(err).__name__}: "
+                f"{where}: {what} {index} failed on the phases ({type(err).__name__}: "
                 f"{err}); pass a float or a function of a (J,) phase tensor."
             ) from None
         v = v.expand(z.shape) if v.ndim == 0 else v
         if v.shape != z.shape:
             raise UserInputError(
-                f"{where}: activation {index} returned shape {tuple(v.shape)} for phases of "
+                f"{where}: {what} {index} returned shape {tuple(v.shape)} for phases of "
                 f"shape {tuple(z.shape)}; return one value per phase."
             )
     else:
@@ -151,13 +189,12 @@ def _activation_values(a: Activation, z: Tensor, index: int, where: str) -> Tens
             v = torch.full_like(z, float(a))
         except (TypeError, ValueError):
             raise UserInputError(
-                f"{where}: activation {index} must be a float or a function of the phase, "
-                f"got {a!r}."
+                f"{where}: {what} {index} must be a float or a function of the phase, got {a!r}."
             ) from None
     if not bool(torch.isfinite(v).all()) or bool(((v < 0) | (v > 1)).any()):
         bad = v[~torch.isfinite(v) | (v < 0) | (v > 1)][:3].tolist()
         raise UserInputError(
-            f"{where}: activation {index} has values {bad} outside [0, 1]; activations "
+            f"{where}: {what} {index} has values {bad} outside [0, 1]; activations "
             "weigh each primitive between off (0) and fully on (1)."
         )
     return v
@@ -170,14 +207,16 @@ def coactivate(promps: Sequence[ProMP], activations: Sequence[Activation] | None
     Args:
         promps: K >= 1 ProMPs with the same DoFs, kind of basis and duration.
         activations: one per primitive, a float in [0, 1] or a function of the phase
-            ((J,) tensor -> (J,) values in [0, 1], evaluated at the basis centres, clamped
-            to [0, 1]); None: all 1 (the plain product of experts).
+            ((J,) tensor of the basis centres' phases, clipped to [0, 1] -> (J,) values in
+            [0, 1]); None: all 1 (the plain product of experts). All floats: the product;
+            any function among them: the causal product for all (module docstring), which
+            differs from the product even for constant functions.
     Raises:
         UserInputError: mismatched primitives, activations outside [0, 1], or a phase where
             no primitive is active.
     """
     where = "coactivate"
-    promps = _check_compatible(promps, where)
+    promps, dtype = _check_compatible(promps, where)
     activations = _one_each(activations, len(promps), "activation", where)
     basis = promps[0].basis
     promps = [on_basis(p, basis) for p in promps]
@@ -198,7 +237,7 @@ def coactivate(promps: Sequence[ProMP], activations: Sequence[Activation] | None
         mu, sigma = _product(promps, [float(v[0]) for v in values])
     else:
         mu, sigma = _causal_product(promps, values, order, D)
-    return ProMP._from_parts(basis, mu, sigma, sigma_y, D, promps[0].duration)
+    return ProMP._from_parts(basis, mu, sigma, sigma_y, D, promps[0].duration).to(dtype=dtype)
 
 
 def superpose(
@@ -220,35 +259,46 @@ def superpose(
     where = "superpose"
     if not isinstance(prior, ProMP):
         raise UserInputError(f"{where}: prior must be a ProMP, got {type(prior).__name__}.")
-    promps = _check_compatible(promps, where)
+    dtype = prior.dtype
+    promps, _ = _check_compatible(promps, where)
     weights = _one_each(weights, len(promps), "weight", where)
-    prior = _check_compatible([prior, *promps], where)[0]
-    promps = [on_basis(p.to(device=prior.device, dtype=prior.dtype), prior.basis) for p in promps]
+    prior = _check_compatible([prior, *promps], where)[0][0]
+    promps = [on_basis(p.to(device=prior.device), prior.basis) for p in promps]
     z = prior.basis.centres.to(dtype=prior.dtype, device=prior.device).clamp(0.0, 1.0)
     D = prior.n_dofs  # noqa: N806
     spread = torch.diagonal(prior.sigma_w).clamp_min(1e-300)
     mu, log_scale = prior.mu_w.clone(), torch.zeros_like(prior.mu_w)
     for i, (p, w) in enumerate(zip(promps, weights, strict=True)):
-        alpha = _activation_values(w, z, i, where).repeat(D)  # DoF-major, per weight
+        alpha = _activation_values(w, z, i, where, "weight").repeat(D)  # DoF-major, per weight
         mu = mu + alpha * (p.mu_w - prior.mu_w)
         log_scale = (
             log_scale + alpha * 0.5 * (torch.diagonal(p.sigma_w).clamp_min(1e-300) / spread).log()
         )
     scale = log_scale.exp()
     sigma = _sym(scale[:, None] * prior.sigma_w * scale[None, :])
-    return ProMP._from_parts(prior.basis, mu, sigma, prior.sigma_y, D, prior.duration)
+    return ProMP._from_parts(prior.basis, mu, sigma, prior.sigma_y, D, prior.duration).to(
+        dtype=dtype
+    )
 
 
 def _product(promps: list[ProMP], alphas: list[float]) -> tuple[Tensor, Tensor]:
-    """prod_i p_i(w)^alpha_i: precision sum_i alpha_i Sigma_i^-1 (module docstring)."""
-    precision = torch.zeros_like(promps[0].sigma_w)
-    information = torch.zeros_like(promps[0].mu_w)
+    """prod_i p_i(w)^alpha_i (module docstring), as a fold of two-Gaussian products in
+    covariance form, N(m, S) N(mu_i, Sigma_i / alpha_i) -> K = S (S + Sigma_i / alpha_i)^-1,
+    m + K (mu_i - m), (I - K) S: no single covariance is inverted, so goal-pinned, nearly
+    singular ones stay accurate (their sum is far better conditioned)."""
+    mean, cov = None, None
     for p, alpha in zip(promps, alphas, strict=True):
-        lam = alpha * torch.cholesky_inverse(_factor(p.sigma_w))
-        precision += lam
-        information += lam @ p.mu_w
-    L = _factor(_sym(precision), "the combined precision")
-    return torch.cholesky_solve(information[:, None], L)[:, 0], _sym(torch.cholesky_inverse(L))
+        if alpha <= 0:
+            continue  # p^0 = 1
+        S_i = p.sigma_w / alpha  # noqa: N806
+        if mean is None:
+            mean, cov = p.mu_w, S_i
+            continue
+        L = _factor(_sym(cov + S_i), "the sum of two weight covariances")
+        gain = torch.cholesky_solve(cov, L).T  # S (S + S_i)^-1 (S, S_i symmetric)
+        mean = mean + gain @ (p.mu_w - mean)
+        cov = _sym(cov - gain @ cov)
+    return mean, cov
 
 
 def _causal_product(
@@ -290,7 +340,12 @@ def _factor(S: Tensor, what: str = "a weight covariance") -> Tensor:
     L, info = torch.linalg.cholesky_ex(S)
     if int(info) == 0:
         return L
-    scale = float(torch.diagonal(S).mean().clamp_min(1e-300))
+    scale = float(torch.diagonal(S).mean())
+    if not scale > 0:
+        raise UserInputError(
+            f"combining ProMPs: {what} is zero (a primitive without any spread); give it a "
+            "covariance, e.g. refit it with sigma_w_reg > 0."
+        )
     eye = torch.eye(S.shape[0], dtype=S.dtype, device=S.device)
     for jitter in (1e-12, 1e-10, 1e-8):
         L, info = torch.linalg.cholesky_ex(S + jitter * scale * eye)
@@ -320,10 +375,7 @@ def blend(a: ProMP, b: ProMP, at: float = 0.5, width: float = 0.2) -> ProMP:
         raise UserInputError(
             f"{where}: at and width must be numbers, got {at!r}, {width!r}."
         ) from None
-    if not 0.0 <= at <= 1.0:
-        raise UserInputError(f"{where}: at={at} must be a phase in [0, 1].")
-    if not 0.0 < width <= 2.0:
-        raise UserInputError(f"{where}: width={width} must be in (0, 2] (a span of phase).")
+    check_switch(at, width, where)
     return coactivate(
         [a, b],
         [lambda z: 1.0 - smoothstep(z, at, width), lambda z: smoothstep(z, at, width)],
@@ -382,6 +434,13 @@ def sequence(a: ProMP, b: ProMP, fade: float | None = None) -> ProMP:
             raise UserInputError(f"{where}: fade must be None or a number, got {fade!r}.") from None
         if not 0.0 < fade <= 1.0:
             raise UserInputError(f"{where}: fade={fade} must be in (0, 1] (a fraction of b).")
+        shortest = 2.0 / max(b.n_basis - 1, 1)
+        if fade < shortest:
+            raise UserInputError(
+                f"{where}: fade={fade:g} is shorter than two of b's basis spacings "
+                f"(2 / (J - 1) = {shortest:.3g} for J = {b.n_basis}): b's basis cannot fade "
+                "a correction out that fast; use a longer fade or more basis functions."
+            )
     for name, p in (("a", a), ("b", b)):
         if not isinstance(p, ProMP):
             raise UserInputError(f"{where}: {name} must be a ProMP, got {type(p).__name__}.")
@@ -394,7 +453,8 @@ def sequence(a: ProMP, b: ProMP, fade: float | None = None) -> ProMP:
         raise UserInputError(
             f"{where}: a has {a.n_dofs} DoFs and b {b.n_dofs}; sequence primitives of one space."
         )
-    b = b.to(device=a.device, dtype=a.dtype)
+    dtype = a.dtype  # the algebra in float64 (goal-pinned covariances), the result in a's
+    a, b = a.to(dtype=torch.float64), b.to(device=a.device, dtype=torch.float64)
     D, Ja, Jb = a.n_dofs, a.n_basis, b.n_basis  # noqa: N806
     Ha, Hb = _end_rows(a, 1.0), _end_rows(b, 0.0)  # (2D, Ma), (2D, Mb)
     Sa, Sb = a.sigma_w, b.sigma_w
@@ -427,4 +487,4 @@ def sequence(a: ProMP, b: ProMP, fade: float | None = None) -> ProMP:
     total = a.duration + b.duration
     basis = SequenceBasis(a.basis, b.basis, a.duration / total)
     sigma_y = torch.maximum(a.sigma_y, b.sigma_y)
-    return ProMP._from_parts(basis, mu, _sym(S), sigma_y, D, total)
+    return ProMP._from_parts(basis, mu, _sym(S), sigma_y, D, total).to(dtype=dtype)

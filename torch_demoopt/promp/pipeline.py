@@ -81,8 +81,8 @@ class ProMPConfig:
     blend: Any = None  # a mapping; Any, so that Hydra accepts the new keys of an override
 
     def validate(self) -> None:
-        if self.blend:
-            blend_settings(self.blend)
+        if self.blend is not None:
+            blend_settings(self.blend, self.phase)
         J = self.n_basis
         if J is not None and (isinstance(J, bool) or not isinstance(J, int) or J < 2):
             raise UserInputError(f"promp.n_basis={J!r} must be an integer >= 2 or null (= T).")
@@ -102,12 +102,17 @@ class ProMPConfig:
 _BLEND_KEYS = {"from": None, "to": None, "at": 0.5, "width": 0.2}
 
 
-def blend_settings(blend) -> dict:
+def blend_settings(blend, phase: float = 1.0) -> dict:
     """``promp.blend`` checked and completed: {"from": i, "to": j, "at": z, "width": w}.
 
+    Args:
+        blend: the mapping of ``promp.blend``.
+        phase: ``promp.phase``, where the goals are observed: the switch must be over by
+            then, or the blend never reaches the box it switches to.
+
     Raises:
-        UserInputError: unknown or missing keys, goals that are not ints, at outside
-            [0, 1], width outside (0, 2].
+        UserInputError: unknown or missing keys, goals that are not ints, a switch that
+            does not fit into [0, 1] or ends after ``phase``.
     """
     example = "e.g. promp.blend='{from: 2, to: 4, at: 0.5}'"
     try:
@@ -130,11 +135,31 @@ def blend_settings(blend) -> dict:
         out["at"], out["width"] = float(out["at"]), float(out["width"])
     except (TypeError, ValueError):
         raise UserInputError(f"promp.blend: at and width must be numbers ({example}).") from None
-    if not 0.0 <= out["at"] <= 1.0:
-        raise UserInputError(f"promp.blend.at={out['at']} must be a phase in [0, 1].")
-    if not 0.0 < out["width"] <= 2.0:
-        raise UserInputError(f"promp.blend.width={out['width']} must be in (0, 2] (phase).")
+    from torch_demoopt.promp.operations import check_switch
+
+    try:
+        check_switch(out["at"], out["width"], "promp.blend")
+    except UserInputError as err:
+        raise UserInputError(f"{err} ({example})") from None
+    end = out["at"] + out["width"] / 2
+    if end >= float(phase):
+        raise UserInputError(
+            f"promp.blend switches until phase {end:g}, but the boxes are observed at "
+            f"promp.phase={phase:g}: the blend would not reach box {out['to']}; switch "
+            "earlier (a smaller at or width) or observe the goals later."
+        )
     return out
+
+
+def check_blend_goals(settings: dict, n_goals: int) -> list[int]:
+    """The boxes of a goal switch, checked against 1..n_goals (named by their keys)."""
+    for key in ("from", "to"):
+        if not 1 <= settings[key] <= n_goals:
+            raise UserInputError(
+                f"promp.blend.{key}={settings[key]}: box {settings[key]} does not exist; the "
+                f"task has boxes 1..{n_goals}."
+            )
+    return [settings["from"], settings["to"]]
 
 
 def blend_key(settings: dict) -> str:
@@ -248,6 +273,7 @@ class ProMPStage:
             "goals": {k: g.detach().cpu() for k, g in self.goals.items()},
             "blended": {k: p.state_dict() for k, p in self.blended.items()},
             "demos_blended": {k: p.state_dict() for k, p in self.demos_blended.items()},
+            "blend": None if self.blend is None else dict(self.blend),
         }
 
 
@@ -299,7 +325,7 @@ def run_promp_stage(
         goals=chosen,
         condition_seconds=elapsed / max(len(ids), 1),
     )
-    if config.blend:
+    if config.blend is not None:
         add_blend(
             stage,
             config,
@@ -314,8 +340,8 @@ def add_blend(stage: ProMPStage, config: ProMPConfig, goals: Tensor, condition) 
     ``blend``): the optimised ProMP conditioned on each of the two boxes
     (``condition(promp, goal)``; added to ``conditioned`` where ``condition_on`` lacks
     them), blended (`promp.operations.blend`), and the same for the demos' ProMP."""
-    settings = blend_settings(config.blend)
-    ids = check_goal_ids([settings["from"], settings["to"]], goals.shape[0])
+    settings = blend_settings(config.blend, config.phase)
+    ids = check_blend_goals(settings, goals.shape[0])
     for i in ids:  # both boxes join the conditioned ones (their metrics and figures too)
         key = goal_key(i)
         if key not in stage.conditioned:

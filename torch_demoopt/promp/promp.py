@@ -86,6 +86,7 @@ class PhaseProfile(NamedTuple):
 
 
 _FORMAT = "torch_demoopt.promp.ProMP"
+_MAX_PROFILE_STEPS = 1_000_000  # a phase profile longer than this is a unit mistake
 _VERSION = 1
 
 
@@ -319,7 +320,7 @@ class ProMP:
         where = "ProMP"
         if not isinstance(basis, Basis):
             raise UserInputError(
-                f"{where}: basis must be a GaussianBasis or VonMisesBasis, got "
+                f"{where}: basis must be a GaussianBasis, VonMisesBasis or SequenceBasis, got "
                 f"{type(basis).__name__}."
             )
         if isinstance(n_dofs, bool) or not isinstance(n_dofs, int) or n_dofs < 1:
@@ -444,8 +445,8 @@ class ProMP:
 
     def __repr__(self) -> str:
         return (
-            f"ProMP(basis={self._basis!r}, n_dofs={self._n_dofs}, dtype={self.dtype}, "
-            f"device={self.device})"
+            f"ProMP(basis={self._basis!r}, n_dofs={self._n_dofs}, duration={self._duration:g} s, "
+            f"dtype={self.dtype}, device={self.device})"
         )
 
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None):
@@ -832,7 +833,8 @@ class ProMP:
 
         Args:
             speed: (S,) relative speed per time step of length ``dt`` (1 = nominal, > 0),
-                held until the phase reaches 1 (the last value repeats if it is short).
+                held until the phase reaches 1 (the last value repeats if it is short; values
+            past the step where the phase reaches 1 are not used).
             dt: time step [s], > 0.
 
         Returns:
@@ -844,7 +846,13 @@ class ProMP:
         """
         where = "ProMP.phase_profile"
         dt = _check_positive(dt, "dt", where)
-        v = _to_float_tensor(speed, "speed", where, like=self._mu_w).reshape(-1)
+        v = _to_float_tensor(speed, "speed", where, like=self._mu_w)
+        if v.ndim > 1:
+            raise UserInputError(
+                f"{where}: speed must be a 1-D sequence (one relative speed per step), got "
+                f"shape {tuple(v.shape)}."
+            )
+        v = v.reshape(-1)
         if v.numel() == 0 or not bool(torch.isfinite(v).all()) or not bool((v > 0).all()):
             raise UserInputError(
                 f"{where}: speed must be a non-empty sequence of finite values > 0 (1 = the "
@@ -854,6 +862,12 @@ class ProMP:
         short = 1.0 - float(step.sum())
         if short > 0:  # hold the last speed until the phase reaches 1
             extra = math.ceil(short / float(step[-1]) + 1e-9)
+            if extra > _MAX_PROFILE_STEPS:
+                raise UserInputError(
+                    f"{where}: at the last speed {float(v[-1]):g} the phase needs {extra} more "
+                    f"steps of dt={dt:g} s to reach 1 (more than {_MAX_PROFILE_STEPS}); "
+                    "check the units of speed (relative, 1 = nominal) and dt [s]."
+                )
             v = torch.cat([v, v[-1].expand(extra)])
             step = torch.cat([step, step[-1].expand(extra)])
         z = torch.cat([step.new_zeros(1), step.cumsum(0)])
@@ -899,7 +913,7 @@ class ProMP:
         y = _check_trajectories(trajectories, "trajectories", where)
         if not isinstance(basis, Basis):
             raise UserInputError(
-                f"{where}: basis must be a GaussianBasis or VonMisesBasis, got "
+                f"{where}: basis must be a GaussianBasis, VonMisesBasis or SequenceBasis, got "
                 f"{type(basis).__name__}."
             )
         sigma_w_reg = _check_nonneg_float(sigma_w_reg, "sigma_w_reg", where)
@@ -1011,7 +1025,7 @@ class ProMP:
             )
         if not isinstance(basis, Basis):
             raise UserInputError(
-                f"{where}: basis must be a GaussianBasis or VonMisesBasis, got "
+                f"{where}: basis must be a GaussianBasis, VonMisesBasis or SequenceBasis, got "
                 f"{type(basis).__name__}."
             )
         sigma_w_reg = _check_nonneg_float(sigma_w_reg, "sigma_w_reg", where)

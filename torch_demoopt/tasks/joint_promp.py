@@ -319,6 +319,7 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     from torch_demoopt.promp.pipeline import (
         ProMPStage,
         blend_settings,
+        check_blend_goals,
         check_goal_ids,
         goal_key,
         promp_from_distribution,
@@ -346,9 +347,9 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     grasp = held_start(cfg, jt)
     reach, refined = {}, {}
     ids = check_goal_ids(pc.condition_on, jt.goals.shape[0])
-    switch = blend_settings(pc.blend) if pc.blend else None
+    switch = blend_settings(pc.blend) if pc.blend is not None else None
     if switch is not None:  # both boxes of a goal switch are conditioned on as well
-        check_goal_ids([switch["from"], switch["to"]], jt.goals.shape[0])
+        check_blend_goals(switch, jt.goals.shape[0])
         ids += [i for i in (switch["from"], switch["to"]) if i not in ids]
     for i in ids:
         key, goal = goal_key(i), jt.goals[i - 1]
@@ -414,7 +415,15 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     return stage, cond
 
 
-def joint_blend(prob, stage, settings: dict, T: int, generator=None, n_samples: int = 1000):  # noqa: N803
+def joint_blend(
+    prob,
+    stage,
+    settings: dict,
+    T: int,  # noqa: N803
+    generator=None,
+    n_samples: int = 1000,
+    phase: float = 1.0,
+):
     """The goal switch ``promp.blend`` in joint space: the conditioned ProMPs of its two
     boxes (in ``stage.conditioned``: `joint_promp_stage` adds them) blended
     (`promp.operations.blend`), and the same for the demos'; sets ``stage.blended``,
@@ -438,7 +447,7 @@ def joint_blend(prob, stage, settings: dict, T: int, generator=None, n_samples: 
         T,
         generator,
         n_samples,
-        1.0,
+        phase,
     )
     steps = max(mean_max_step(stage.conditioned[k], T) for k in (a, b))
     m["max_step_ratio"] = mean_max_step(stage.blended[key], T) / steps if steps > 0 else None
