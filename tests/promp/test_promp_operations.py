@@ -350,3 +350,18 @@ def test_projecting_onto_another_basis_does_not_count_the_noise_twice():
     _, var = a.marginals(z)
     _, var_on = on_basis(a, near).marginals(z)
     assert float((var_on / var - 1).abs().max()) < 0.02  # was up to 16 % with the noise twice
+
+
+def test_condition_state_observes_only_the_dofs_asked_for():
+    a = _promp(1)
+    z = torch.tensor([0.4], dtype=F64)
+    out = a.condition_state(z, velocity=torch.tensor([[0.7]], dtype=F64), dofs=[1], sigma_obs=1e-10)
+    mean, _ = out.trajectory_distribution(z, dz_dt=out.phase_speed)
+    assert abs(float(mean[0, D + 1]) - 0.7) < 1e-5  # DoF 1's velocity is pinned
+    # the same as conditioning with the full stacked rows of DoF 1 only
+    ref = a.condition_state(
+        z, position=None, velocity=torch.tensor([[0.7]], dtype=F64), dofs=1, sigma_obs=1e-10
+    )
+    assert_close(out.mu_w, ref.mu_w, rtol=0, atol=1e-12)
+    with pytest.raises(UserInputError, match="dofs=\\[1\\]"):
+        a.condition_state(z, position=torch.zeros(1, D, dtype=F64), dofs=[1])

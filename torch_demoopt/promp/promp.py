@@ -661,29 +661,7 @@ class ProMP:
         D, J = self._n_dofs, self.n_basis
         like = self._mu_w
 
-        # DoFs
-        if dofs is None:
-            dof_list = list(range(D))
-        else:
-            if isinstance(dofs, int) and not isinstance(dofs, bool):
-                dof_list = [dofs]
-            else:
-                try:
-                    dof_list = [int(d) for d in dofs]
-                except (TypeError, ValueError):
-                    raise UserInputError(
-                        f"{where}: dofs must be None, an int or a sequence of ints, got {dofs!r}."
-                    ) from None
-            if not dof_list or len(set(dof_list)) != len(dof_list):
-                raise UserInputError(
-                    f"{where}: dofs must be non-empty and without repeats, got {dof_list}."
-                )
-            bad = [d for d in dof_list if not 0 <= d < D]
-            if bad:
-                raise UserInputError(
-                    f"{where}: dofs {bad} are out of range for a ProMP with D={D} DoFs "
-                    f"(valid: 0..{D - 1})."
-                )
+        dof_list = self._dof_list(dofs, where)
         Do = len(dof_list)
 
         # phases and values
@@ -738,6 +716,32 @@ class ProMP:
         mu_new, S_new = condition_weights(self._mu_w, self._sigma_w, H, y.reshape(O * Do), R, where)
         return self._with_weights(mu_new, S_new)
 
+    def _dof_list(self, dofs: Any, where: str) -> list[int]:
+        """``dofs`` (None: all, an int, or distinct ints) as a checked list."""
+        D = self._n_dofs  # noqa: N806
+        if dofs is None:
+            return list(range(D))
+        if isinstance(dofs, int) and not isinstance(dofs, bool):
+            dof_list = [dofs]
+        else:
+            try:
+                dof_list = [int(d) for d in dofs]
+            except (TypeError, ValueError):
+                raise UserInputError(
+                    f"{where}: dofs must be None, an int or a sequence of ints, got {dofs!r}."
+                ) from None
+        if not dof_list or len(set(dof_list)) != len(dof_list):
+            raise UserInputError(
+                f"{where}: dofs must be non-empty and without repeats, got {dof_list}."
+            )
+        bad = [d for d in dof_list if not 0 <= d < D]
+        if bad:
+            raise UserInputError(
+                f"{where}: dofs {bad} are out of range for a ProMP with D={D} DoFs "
+                f"(valid: 0..{D - 1})."
+            )
+        return dof_list
+
     def condition_state(
         self,
         z: float | Tensor,
@@ -745,6 +749,7 @@ class ProMP:
         velocity: Tensor | None = None,
         sigma_obs: float | Tensor = 1e-6,
         dz_dt: float | Tensor | None = None,
+        dofs: int | Sequence[int] | None = None,
     ) -> ProMP:
         """Condition on several via points at once, each on its position, its velocity or
         both (eqs. 2.16-2.19 with the velocity rows of eq. 2.11); returns a new ProMP.
@@ -758,12 +763,15 @@ class ProMP:
                 or (O, 2) per point for [position, velocity] [unit^2, (unit/s)^2].
             dz_dt: phase speed [1/s] of the velocities, a float or (O,); None: the nominal
                 ``1 / duration``.
+            dofs: None (all DoFs), an int or distinct ints: the DoFs observed; position and
+                velocity then have D_obs = len(dofs) columns.
         """
         where = "ProMP.condition_state"
         if position is None and velocity is None:
             raise UserInputError(f"{where}: give a position, a velocity or both.")
         zz = self._phase(z, where)
-        O, D = zz.shape[0], self._n_dofs
+        dof_list = self._dof_list(dofs, where)
+        O, D = zz.shape[0], len(dof_list)  # D: the observed DoFs
         like = self._mu_w
         speed = self._dz_dt(self.phase_speed if dz_dt is None else dz_dt, O, where)
 
@@ -775,8 +783,8 @@ class ProMP:
                 t = t[None]
             if t.shape != (O, D):
                 raise UserInputError(
-                    f"{where}: {name} must have shape (O, D) = ({O}, {D}) for {O} via "
-                    f"point(s), got {tuple(t.shape)}."
+                    f"{where}: {name} must have shape (O, D_obs) = ({O}, {D}) for {O} via "
+                    f"point(s) and dofs={dof_list}, got {tuple(t.shape)}."
                 )
             _check_finite(t, name, where)
             return t
@@ -796,7 +804,7 @@ class ProMP:
                 f"{s.tolist()}; use a small positive value such as 1e-6 for a hard via point."
             )
         F = self._features(zz, speed, where)  # (O, 2, J): positions, velocities
-        eye = torch.eye(D, dtype=like.dtype, device=like.device)
+        eye = torch.eye(self._n_dofs, dtype=like.dtype, device=like.device)[dof_list]
         rows, ys, noise = [], [], []
         for k, v in enumerate(parts):
             if v is not None:
