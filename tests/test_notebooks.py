@@ -76,6 +76,13 @@ def test_notebook_runs_without_errors(path, tmp_path, monkeypatch):
         if cell.cell_type == "code":
             errors = [o for o in cell.outputs if o.output_type == "error"]
             assert not errors, f"{path.name} cell {i}: {errors[0].ename}: {errors[0].evalue}"
+            # a display hook that failed (a figure that could not be drawn) does not raise
+            tracebacks = [
+                o
+                for o in cell.outputs
+                if o.output_type == "stream" and o.name == "stderr" and "Traceback" in o.text
+            ]
+            assert not tracebacks, f"{path.name} cell {i}: {tracebacks[0].text[-300:]}"
     # the notebook did produce something to look at
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert any(o.output_type == "stream" for o in outputs), f"{path.name} printed nothing"
@@ -96,4 +103,31 @@ def test_executed_copy_is_current_and_shows_its_pictures(path):
     assert code[0] == code[1], f"{copy.name} is stale: run make notebooks"
     outputs = [o for c in executed.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
+    assert not [
+        o
+        for o in outputs
+        if o.output_type == "stream" and o.name == "stderr" and "Traceback" in o.text
+    ], f"{copy.name} shows a traceback"
     assert any("image/png" in o.get("data", {}) for o in outputs), f"{copy.name} has no picture"
+
+
+def test_the_executing_tool_refuses_a_copy_with_a_traceback():
+    """tools/execute_notebooks.py writes no copy of a notebook whose figure failed to draw
+    (the kernel prints the traceback on stderr and does not raise)."""
+    import importlib.util as iu
+
+    import nbformat
+
+    spec = iu.spec_from_file_location("execute_notebooks", ROOT / "tools" / "execute_notebooks.py")
+    tool = iu.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    nb = nbformat.v4.new_notebook()
+    ok, broken = nbformat.v4.new_code_cell("print(1)"), nbformat.v4.new_code_cell("plt.show()")
+    ok.outputs = [nbformat.v4.new_output("stream", name="stdout", text="1\n")]
+    broken.outputs = [
+        nbformat.v4.new_output("stream", name="stderr", text="Traceback (most recent call last):\n")
+    ]
+    nb.cells = [ok, broken]
+    assert tool.cell_problems(nb) == ["cell 1: a traceback on stderr"]
+    broken.outputs = [nbformat.v4.new_output("error", ename="ValueError", evalue="x", traceback=[])]
+    assert tool.cell_problems(nb) == ["cell 1: ValueError: x"]

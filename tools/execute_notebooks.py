@@ -48,6 +48,9 @@ def execute(path: Path, out_dir: Path, tiny: bool = False, timeout: int = 1200) 
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+    problems = cell_problems(nb)
+    if problems:  # e.g. a figure that failed to draw: shown as a traceback, not raised
+        raise RuntimeError(f"{path.name}: " + "; ".join(problems))
     out_dir.mkdir(parents=True, exist_ok=True)
     target = out_dir / path.name
     with tempfile.NamedTemporaryFile("w", dir=out_dir, suffix=".tmp", delete=False) as f:
@@ -55,6 +58,19 @@ def execute(path: Path, out_dir: Path, tiny: bool = False, timeout: int = 1200) 
     Path(f.name).chmod(0o644)
     Path(f.name).replace(target)
     return target
+
+
+def cell_problems(nb) -> list[str]:
+    """Cells whose outputs hold an error or a traceback on stderr (a display hook that
+    failed, e.g. a figure that could not be drawn, does not raise in the kernel)."""
+    found = []
+    for i, cell in enumerate(nb.cells):
+        for o in cell.get("outputs", []) if cell.cell_type == "code" else []:
+            if o.output_type == "error":
+                found.append(f"cell {i}: {o.ename}: {o.evalue}")
+            elif o.output_type == "stream" and o.name == "stderr" and "Traceback" in o.text:
+                found.append(f"cell {i}: a traceback on stderr")
+    return found
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
             target = execute(path, args.out, args.tiny)
         except CellExecutionError as e:
             print(f"error: {path.name}: a cell failed:\n{e}", file=sys.stderr)
+            return 1
+        except RuntimeError as e:  # `cell_problems`: nothing written
+            print(f"error: {e}", file=sys.stderr)
             return 1
         print(
             f"{path.name} -> {target.relative_to(ROOT) if target.is_relative_to(ROOT) else target}"
