@@ -16,3 +16,4 @@ phase: 1.0              # 1.0 = end point
 samples: 1000           # samples per conditioned ProMP for its metrics
 blend: null             # a goal switch, e.g. {from: 2, to: 4, at: 0.5, width: 0.2}: the ProMP
                         # conditioned on box 2 blended into the one on box 4 around phase 0.5
+duration: 1.0           # [s] from phase 0 to 1: the time base of the ProMPs' velocities

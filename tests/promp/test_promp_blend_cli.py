@@ -86,3 +86,16 @@ def test_a_blend_without_goals_is_refused(tmp_path):
     )
     assert proc.returncode == 2
     assert "this task has no goals" in proc.stderr
+
+
+def test_the_stage_promps_run_for_promp_duration():
+    """promp.duration is the ProMPs' time base, kept through conditioning and the blend."""
+    import torch_demoopt as tdo
+    from torch_demoopt.errors import UserInputError
+
+    overrides = [*TINY, "promp.blend={from: 2, to: 4}", "logger.figures=false"]
+    st = tdo.run(tdo.compose(*overrides, "promp.duration=1.7")).stage
+    assert {p.duration for p in (st.optimised, st.demos, *st.conditioned.values())} == {1.7}
+    assert next(iter(st.blended.values())).duration == 1.7
+    with pytest.raises(UserInputError, match="promp.duration=0"):
+        tdo.run(tdo.compose(*overrides, "promp.duration=0"))

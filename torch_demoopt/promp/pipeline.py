@@ -63,6 +63,8 @@ class ProMPConfig:
     observation_std: standard deviation of the goal observation [world units], > 0.
     phase: phase at which the goal is observed, in [0, 1]; 1.0 = the end point.
     samples: samples of every conditioned ProMP drawn for its metrics.
+    duration: seconds from phase 0 to 1 of the stage's ProMPs, > 0 [s]: the time base of
+        their velocities (`ProMP.phase_speed`); the path does not depend on it.
     blend: null (none), or a goal switch {from: i, to: j, at: 0.5, width: 0.2}: the ProMP
         conditioned on box i blended into the one conditioned on box j around phase ``at``
         over ``width`` of phase (`promp.operations.blend`); its metrics go to
@@ -78,6 +80,7 @@ class ProMPConfig:
     observation_std: float = 0.001
     phase: float = 1.0
     samples: int = 1000
+    duration: float = 1.0
     blend: Any = None  # a mapping; Any, so that Hydra accepts the new keys of an override
 
     def validate(self) -> None:
@@ -95,6 +98,10 @@ class ProMPConfig:
             )
         if not (math.isfinite(self.phase) and 0.0 <= self.phase <= 1.0):
             raise UserInputError(f"promp.phase={self.phase} must be in [0, 1] (1 = end point).")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise UserInputError(
+                f"promp.duration={self.duration} must be > 0 [s] (the time of one movement)."
+            )
         if isinstance(self.samples, bool) or not isinstance(self.samples, int) or self.samples < 1:
             raise UserInputError(f"promp.samples={self.samples!r} must be an integer >= 1.")
 
@@ -181,14 +188,16 @@ def promp_from_distribution(dist: TrajectoryGaussian, config: ProMPConfig | None
 
     Returns:
         ProMP with J = config.n_basis (null: T) Gaussian basis functions per DoF,
-        dtype/device of ``dist``; its phase runs linearly from 0 (t = 0) to 1 (t = T - 1).
+        dtype/device of ``dist``; its phase runs linearly from 0 (t = 0) to 1 (t = T - 1)
+        in ``config.duration`` seconds.
     """
     config = config or ProMPConfig()
     config.validate()
     basis = GaussianBasis(config.n_basis or dist.T, width=config.width)
-    return ProMP.from_gaussian(
+    promp = ProMP.from_gaussian(
         dist.mean, dist.covariance, basis, ridge=config.ridge, sigma_w_reg=config.sigma_w_reg
     )
+    return promp if config.duration == 1.0 else promp.time_scaled(config.duration)
 
 
 def trajectory_gaussian(promp: ProMP, T: int) -> TrajectoryGaussian:  # noqa: N803

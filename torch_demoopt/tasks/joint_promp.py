@@ -99,7 +99,14 @@ def condition_on_end_effector(
     eye = torch.eye(mu.shape[0], dtype=mu.dtype, device=mu.device)
     A = eye - K @ H
     S_new = A @ S @ A.T + K @ R @ K.T
-    return ProMP(promp.basis, w, 0.5 * (S_new + S_new.T), promp.sigma_y, promp.n_dofs)
+    return ProMP(
+        promp.basis,
+        w,
+        0.5 * (S_new + S_new.T),
+        promp.sigma_y,
+        promp.n_dofs,
+        duration=promp.duration,
+    )
 
 
 def refine_conditioned(
