@@ -830,7 +830,8 @@ def plot_blend(
 ):
     """The goal switch ``stage.blended[key]`` (promp.blend): its samples, its mean with the
     switch marked (orange: the part inside [at - width/2, at + width/2]) and the means of
-    the two ProMPs it blends (dashed), in the views of `plot_views`.
+    the two ProMPs it blends (dashed), in the views of `plot_views`, drawn at
+    max(T, 100) phases (a ProMP is continuous; the switch spans only a few of T steps).
 
     Args:
         to_world: maps (..., T, D) ProMP paths to (..., T, 3) positions (joint space: the
@@ -844,6 +845,7 @@ def plot_blend(
 
     settings = stage.blend
     a, b = (goal_key(settings[k]) for k in ("from", "to"))
+    T = max(T, 100)  # noqa: N806
     blended = trajectory_gaussian(stage.blended[key], T)
     mean = world(blended.mean)
     z = torch.linspace(0.0, 1.0, T, dtype=mean.dtype, device=mean.device)
