@@ -604,6 +604,14 @@ def mean_max_step(promp, T: int) -> float:  # noqa: N803
     return float(mean.diff(dim=0).norm(dim=-1).max())
 
 
+def max_step_ratio(combined, parts: Sequence, T: int) -> float | None:  # noqa: N803
+    """The largest step of `combined`'s mean over the largest step of the `parts`' means,
+    at T linear phases (a jump where a combination switches shows as a ratio well above 1);
+    None without parts or when they do not move."""
+    base = max((mean_max_step(p, T) for p in parts), default=0.0)
+    return mean_max_step(combined, T) / base if base > 0 else None
+
+
 def combined_metrics(
     combined,
     reference,
@@ -625,11 +633,7 @@ def combined_metrics(
     out = conditioned_metrics(
         combined, reference, goal, sdf, safety_radius, T, generator, n_samples, phase
     )
-    if parts:
-        base = max(mean_max_step(p, T) for p in parts)
-        out["max_step_ratio"] = mean_max_step(combined, T) / base if base > 0 else None
-    else:
-        out["max_step_ratio"] = None
+    out["max_step_ratio"] = max_step_ratio(combined, parts, T)
     return out
 
 

@@ -513,15 +513,13 @@ def joint_promp_stage(conf, jt, result, metrics: dict, tb, device):
                 key,
             )
     _record_conditioned(metrics, cond, stage, tb, "joint-space conditioning", _joint_summary)
-    if conf.promp.blend is not None:
-        from torch_demoopt.promp.pipeline import blend_settings
-        from torch_demoopt.tasks.joint_promp import joint_blend
+    if stage.blend is not None:
+        from torch_demoopt.tasks.joint_promp import joint_blend_metrics
 
-        settings = blend_settings(conf.promp.blend, conf.promp.phase)
-        m = joint_blend(
-            jt.joint, stage, settings, result.final.T, g, conf.promp.samples, conf.promp.phase
+        m = joint_blend_metrics(
+            jt.joint, stage, result.final.T, g, conf.promp.samples, conf.promp.phase
         )
-        _record_blend(metrics, m, tb, f"{settings['at']:g}", jt.task.demos.units)
+        _record_blend(metrics, m, tb, f"{stage.blend['at']:g}", jt.task.demos.units)
     return stage
 
 

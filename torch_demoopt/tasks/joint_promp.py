@@ -325,6 +325,7 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     from torch_demoopt.metrics import joint_conditioned_metrics
     from torch_demoopt.promp.pipeline import (
         ProMPStage,
+        blend_conditioned,
         blend_settings,
         check_blend_goals,
         check_goal_ids,
@@ -354,7 +355,7 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     grasp = held_start(cfg, jt)
     reach, refined = {}, {}
     ids = check_goal_ids(pc.condition_on, jt.goals.shape[0])
-    switch = blend_settings(pc.blend) if pc.blend is not None else None
+    switch = blend_settings(pc.blend, pc.phase) if pc.blend is not None else None
     if switch is not None:  # both boxes of a goal switch are conditioned on as well
         check_blend_goals(switch, jt.goals.shape[0])
         ids += [i for i in (switch["from"], switch["to"]) if i not in ids]
@@ -419,33 +420,29 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
         goals=chosen,
         condition_seconds=elapsed / max(len(chosen), 1),
     )
+    if switch is not None:  # the goal switch, as `run_promp_stage` does in task space
+        blend_conditioned(stage, switch)
     return stage, cond
 
 
-def joint_blend(
+def joint_blend_metrics(
     prob,
     stage,
-    settings: dict,
     T: int,  # noqa: N803
     generator=None,
     n_samples: int = 1000,
     phase: float = 1.0,
 ):
-    """The goal switch ``promp.blend`` in joint space: the conditioned ProMPs of its two
-    boxes (in ``stage.conditioned``: `joint_promp_stage` adds them) blended
-    (`promp.operations.blend`), and the same for the demos'; sets ``stage.blended``,
-    ``stage.demos_blended`` and ``stage.blend``.
+    """metrics.json ``blend`` of the joint-space goal switch in ``stage`` (`joint_promp_stage`
+    with ``promp.blend``): the settings, `joint_conditioned_metrics` of the blend against the
+    demos' blend (whole arm, end effector at the target box and at the grasp) and
+    ``max_step_ratio`` (`metrics.max_step_ratio`, in rad)."""
+    from torch_demoopt.metrics import joint_conditioned_metrics, max_step_ratio
+    from torch_demoopt.promp.pipeline import blend_key, goal_key
 
-    Returns:
-        metrics.json ``blend``: the settings, `joint_conditioned_metrics` of the blend
-        against the demos' blend (whole arm, end effector at the target box and at the grasp)
-        and ``max_step_ratio`` (`metrics.combined_metrics`, in rad).
-    """
-    from torch_demoopt.metrics import joint_conditioned_metrics, mean_max_step
-    from torch_demoopt.promp.pipeline import blend_conditioned, goal_key
-
+    settings = stage.blend
     a, b = goal_key(settings["from"]), goal_key(settings["to"])
-    key = blend_conditioned(stage, settings)
+    key = blend_key(settings)
     m = joint_conditioned_metrics(
         prob,
         stage.blended[key],
@@ -456,6 +453,6 @@ def joint_blend(
         n_samples,
         phase,
     )
-    steps = max(mean_max_step(stage.conditioned[k], T) for k in (a, b))
-    m["max_step_ratio"] = mean_max_step(stage.blended[key], T) / steps if steps > 0 else None
+    parts = [stage.conditioned[k] for k in (a, b)]
+    m["max_step_ratio"] = max_step_ratio(stage.blended[key], parts, T)
     return {**settings, **m}
