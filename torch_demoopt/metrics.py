@@ -100,7 +100,7 @@ g|| [world units], ``ee_start_error`` = ||ee(mean of p_g at 0) - mean of the dem
 conditioned the same way; the jerk of joint samples cut at the limits, averaged over
 joints, as `joint_metrics`' ``jerk_ratio``), ``end_std`` [rad]. With whole-arm-aware IK
 (``robot.clearance_ik``) the goal posture is searched by clearance first
-(`robots.ik.clearance_posture`): ``reachable`` (true when a posture within
+(`robots.ik.clearance_postures`): ``reachable`` (true when a posture within
 ``robot.max_ik_residual`` of g keeps every sphere clear of the obstacles), its
 ``best_clearance`` and ``goal_ik_error`` [world units]; all three null without the search.
 ``refined``: whether p_g was re-optimised against the whole arm (it is when fewer than 0.99

@@ -15,6 +15,7 @@ from torch_demoopt.robots import (
     KinematicChain,
     RobotSpheres,
     clearance_posture,
+    clearance_postures,
     ik_trajectories,
 )
 
@@ -118,3 +119,27 @@ def test_max_jump_keeps_the_goal_posture_on_the_seeds_branch(arm):
     assert float(best) == float(best_free) >= float(clear_free) > 0
     assert float((near - plain).norm()) <= 2.0 or torch.equal(near, own)
     assert float((own - plain).norm()) < 0.5  # the seed's own posture stays on its branch
+
+
+def test_one_batched_search_finds_each_targets_posture_as_its_own_search_does(arm):
+    """`clearance_postures` (the ProMP stage's goals in one batch) against one
+    `clearance_posture` per target: the batch runs its descent until every target's has
+    settled, so the postures agree up to that last polish, not bit for bit."""
+    chain, spheres = arm
+    target, plain, sdf = elbow_blocked(arm)
+    how = ClearanceIK(lambda q: robot_clearance(q, spheres, sdf), goal=0.06, starts=64)
+    targets = torch.stack([target, target + torch.tensor([0.0, 0.05, -0.03], dtype=F64)])
+    q, clear, res, best = clearance_postures(
+        chain, targets, plain, how, torch.Generator().manual_seed(0)
+    )
+    assert q.shape == (2, 7) and clear.shape == res.shape == best.shape == (2,)
+    assert float(res.max()) < 1e-6  # every hand on its own target
+    torch.testing.assert_close(clear, robot_clearance(q, spheres, sdf).amin(-1), atol=1e-12, rtol=0)
+    for i in range(2):
+        qi, ci, _, bi = clearance_posture(
+            chain, targets[i], plain, how, torch.Generator().manual_seed(0)
+        )
+        assert float((q[i] - qi).abs().max()) < 0.05
+        assert float(clear[i]) == pytest.approx(float(ci), abs=2e-3)
+        assert float(best[i]) >= float(clear[i]) > 0.02
+        assert float(best[i]) == pytest.approx(float(bi), abs=2e-3)

@@ -160,6 +160,10 @@ def test_jacobian_matches_finite_differences_and_pk(iiwa):
     torch.testing.assert_close(J, _fd_jacobian(iiwa, q), atol=1e-8, rtol=0)
     J_pk = iiwa.pk_chain.jacobian(q.reshape(-1, 7)).reshape(2, 5, 6, 7)
     torch.testing.assert_close(J, J_pk, atol=1e-5, rtol=0)
+    # the IK's one forward pass: the last link's pose and the same Jacobian
+    T, J_one = iiwa.kernel.pose_jacobian(q.reshape(-1, 7))
+    torch.testing.assert_close(T, iiwa.kernel(q.reshape(-1, 7))[:, -1], atol=0, rtol=0)
+    torch.testing.assert_close(J_one, J.reshape(-1, 6, 7), atol=0, rtol=0)
 
 
 def test_autograd_through_fk(iiwa):

@@ -408,7 +408,6 @@ def run_joint(conf, task_problem, setup, run_dir: Path | None, config_dict: dict
     eps = float(prob.obstacle_reward.safety_radius)  # robot.safety_radius or the scene's
     device = prob.demo_dist.mean.device
     T = prob.demo_dist.T  # noqa: N806
-    sdf_base = prob.base.sdf_in_base(task_problem.sdf)
     log.info(
         "joint space: %s, %d joints, %d collision spheres, IK of the demos: max error %.3g",
         setup.name,
@@ -423,8 +422,9 @@ def run_joint(conf, task_problem, setup, run_dir: Path | None, config_dict: dict
             conf,
             prob.demo_dist,
             jt.reward_fn,  # whole-arm reward, plus the end-effector goal term (robot.goal_*)
+            # eq. 3.2's cost per iteration on the reward's own (float32) lookup of the field
             lambda samples: robot_obstacle_cost(
-                prob.to_joint(samples), prob.spheres, sdf_base, eps, T
+                prob.to_joint(samples), prob.spheres, prob.obstacle_reward.sdf, eps, T
             ),
             tb,
             device,

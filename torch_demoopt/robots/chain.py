@@ -341,6 +341,9 @@ class ChainFK:
             co,
             c["rot_k2"][..., None],
         )  # (D, 3, 3, B)
+        # one unbind instead of D selects: the backward of each select A[d] zero-fills a
+        # gradient of A's whole size (measured: 10 % of a KUKA reward evaluation)
+        A = A.unbind(0)
         # the links are collected and stacked once: writing them into slices of one buffer
         # makes autograd copy the whole buffer's gradient once per link on the way back
         # (measured: 44 % of a joint-space optimisation's time, issue 14)
@@ -398,6 +401,17 @@ class ChainFK:
         Returns:
             (B, 6, D), rows ``[v; w]``.
         """
+        return self.pose_jacobian(q)[1]
+
+    def pose_jacobian(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The last link's pose and `jacobian`, from one forward pass.
+
+        Args:
+            q: (B, D) joint values.
+
+        Returns:
+            T (B, 4, 4) ``T_base_last``, J (B, 6, D) rows ``[v; w]``.
+        """
         c = self._constants(q)
         T = self(q)
         R, p = T[..., :3, :3], T[..., :3, 3]
@@ -408,7 +422,7 @@ class ChainFK:
         rev = self._revolute.to(q.device)[:, None]  # (D, 1)
         lin = torch.where(rev, torch.linalg.cross(z, p[:, -1:, :] - p_child), z)
         ang = torch.where(rev, z, torch.zeros_like(z))
-        return torch.cat([lin, ang], dim=-1).transpose(-1, -2)  # (B, 6, D)
+        return T[:, -1], torch.cat([lin, ang], dim=-1).transpose(-1, -2)  # (B, 6, D)
 
 
 # --------------------------------------------------------------------------- public chain

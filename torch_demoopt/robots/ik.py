@@ -48,6 +48,7 @@ __all__ = [
     "ClearanceIK",
     "IKResult",
     "clearance_posture",
+    "clearance_postures",
     "ik_trajectories",
     "nominal_configuration",
     "solve_ik",
@@ -123,14 +124,18 @@ def _rotvec(R: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def _error(chain, q, target_pos, target_rot, w_rot):
-    T = chain.kernel(q)[:, -1]  # (B, 4, 4)
+def _pose_error(T, target_pos, target_rot, w_rot):
+    """(B, 4, 4) end-effector poses -> (error (B, m), its norm (B,), rotation error or None)."""
     e = target_pos - T[:, :3, 3]  # (B, 3)
     if target_rot is None:
         return e, e.norm(dim=-1), None
     er = _rotvec(target_rot @ T[:, :3, :3].transpose(-1, -2))  # (B, 3) in the base frame
     full = torch.cat([e, w_rot * er], dim=-1)  # (B, 6)
     return full, full.norm(dim=-1), er.norm(dim=-1)
+
+
+def _error(chain, q, target_pos, target_rot, w_rot):
+    return _pose_error(chain.kernel(q)[:, -1], target_pos, target_rot, w_rot)
 
 
 def solve_ik(
@@ -163,6 +168,34 @@ def solve_ik(
         q (B, D) [rad], position residual (B,) [m], rotation residual (B,) [rad] or None,
         iterations used.
     """
+    q, pos_err, rerr, it, _ = _solve(
+        chain,
+        target_pos,
+        q_init,
+        target_rot,
+        tol,
+        rot_tol,
+        max_iters,
+        damping,
+        orientation_weight,
+        max_step,
+    )
+    return q, pos_err, rerr, it
+
+
+def _solve(
+    chain,
+    target_pos,
+    q_init,
+    target_rot=None,
+    tol=1e-7,
+    rot_tol=1e-6,
+    max_iters=100,
+    damping=1e-2,
+    orientation_weight=0.3,
+    max_step=0.3,
+):
+    """`solve_ik`, returning also the (B, 6, D) Jacobian at the solution."""
     lo, hi = chain.limits
     lo, hi = lo.to(q_init), hi.to(q_init)
     q = torch.minimum(torch.maximum(q_init, lo), hi)
@@ -171,7 +204,10 @@ def solve_ik(
     lam = torch.full((B,), float(damping), dtype=q.dtype, device=q.device)
     lam_min, lam_max = 1e-9, 1e3
     eye = torch.eye(m, dtype=q.dtype, device=q.device)
-    e, err, rerr = _error(chain, q, target_pos, target_rot, orientation_weight)
+    # one forward pass gives the error and the Jacobian at a point (`pose_jacobian`); the
+    # Jacobian at q is kept alongside q
+    T, Jq = chain.kernel.pose_jacobian(q)
+    e, err, rerr = _pose_error(T, target_pos, target_rot, orientation_weight)
     pos_err = e[:, :3].norm(dim=-1)
     stall = torch.zeros(B, dtype=torch.long, device=q.device)
     it = 0
@@ -184,7 +220,7 @@ def solve_ik(
         if bool((done | (stall >= 10)).all()):
             it -= 1
             break
-        J = chain.kernel.jacobian(q)[:, :m]  # (B, m, D) rows [v; w]
+        J = Jq[:, :m]  # (B, m, D) rows [v; w]
         if target_rot is not None:
             J = torch.cat([J[:, :3], orientation_weight * J[:, 3:]], dim=1)
         for _ in range(2):  # the second pass drops joints pushed against a limit
@@ -204,18 +240,20 @@ def solve_ik(
         big = dq.abs().amax(-1, keepdim=True) / max_step
         dq = torch.where(big > 1, dq / big, dq)
         q_new = torch.minimum(torch.maximum(q + dq, lo), hi)
-        e_new, err_new, rerr_new = _error(chain, q_new, target_pos, target_rot, orientation_weight)
+        T_new, J_new = chain.kernel.pose_jacobian(q_new)
+        e_new, err_new, rerr_new = _pose_error(T_new, target_pos, target_rot, orientation_weight)
         better = (err_new < err) & ~done  # (B,)
         stall = torch.where(better & (err - err_new > 1e-9 * err), 0, stall + 1)
         b1 = better.unsqueeze(-1)
         q = torch.where(b1, q_new, q)
+        Jq = torch.where(b1[:, :, None], J_new, Jq)
         e = torch.where(b1, e_new, e)
         err = torch.where(better, err_new, err)
         if rerr is not None:
             rerr = torch.where(better, rerr_new, rerr)
         pos_err = e[:, :3].norm(dim=-1)
         lam = torch.where(better, (lam * 0.3).clamp(min=lam_min), (lam * 4.0).clamp(max=lam_max))
-    return q, pos_err, rerr, it
+    return q, pos_err, rerr, it, Jq
 
 
 def _check_positions(positions, dim: int) -> torch.Tensor:
@@ -504,6 +542,8 @@ class ClearanceIK:
     iterations: line-search steps per point (the first point: 3x).
     step: largest joint change of one step [rad].
     starts: random starts of the first point's search.
+    screen: descent steps after which `clearance_postures` narrows the candidates.
+    keep: candidates per target that descend past the screen.
     distance_cost: clearance one radian away from the seed posture must gain to be
         chosen in `clearance_posture` [m/rad].
     """
@@ -516,6 +556,8 @@ class ClearanceIK:
     iterations: int = 30
     step: float = 0.05
     starts: int = 256
+    screen: int = 15
+    keep: int = 16
     distance_cost: float = 0.02
 
     def objective(self, chain, q, q_ref):
@@ -530,6 +572,15 @@ class ClearanceIK:
         return f, c.amin(-1)
 
 
+def _objective_grad(chain, how: ClearanceIK, q, q_ref):
+    """(f (B,), df/dq (B, D)) of `how.objective`."""
+    with torch.enable_grad():
+        qq = q.detach().requires_grad_(True)
+        f, _ = how.objective(chain, qq, q_ref)
+        (g,) = torch.autograd.grad(f.sum(), qq)
+    return f.detach(), g
+
+
 def _null_space_descent(chain, target, q, how: ClearanceIK, q_ref, iterations, tol):
     """Lower `how.objective` of (B, D) solutions of (B, 3) targets inside the null space."""
     lo, hi = chain.limits
@@ -538,23 +589,23 @@ def _null_space_descent(chain, target, q, how: ClearanceIK, q_ref, iterations, t
     eye = torch.eye(D, dtype=q.dtype, device=q.device)
     eye3 = torch.eye(3, dtype=q.dtype, device=q.device)
     alpha = torch.full((B,), how.step, dtype=q.dtype, device=q.device)
+    # the objective, its gradient and the Jacobian are carried along with q: an accepted
+    # point's come from its own evaluation (one forward pass each, not three)
+    f, g = _objective_grad(chain, how, q, q_ref)
+    J = chain.kernel.jacobian(q)[:, :3]  # (B, 3, D) position rows
     for _ in range(iterations):
-        with torch.enable_grad():
-            qq = q.detach().requires_grad_(True)
-            f, _ = how.objective(chain, qq, q_ref)
-            (g,) = torch.autograd.grad(f.sum(), qq)
-        f = f.detach()
-        J = chain.kernel.jacobian(q)[:, :3]  # (B, 3, D) position rows
         JJ = J @ J.transpose(-1, -2) + 1e-9 * eye3
         N = eye - J.transpose(-1, -2) @ torch.linalg.solve(JJ, J)  # (B, D, D) projector
         d = -(N @ g.unsqueeze(-1)).squeeze(-1)
         d = d / d.abs().amax(-1, keepdim=True).clamp_min(1e-12)
         q_new = torch.minimum(torch.maximum(q + alpha[:, None] * d, lo), hi)
-        q_new, r, _, _ = solve_ik(chain, target, q_new, tol=tol, max_iters=20)
-        with torch.no_grad():
-            f_new, _ = how.objective(chain, q_new, q_ref)
+        q_new, r, _, _, J_new = _solve(chain, target, q_new, tol=tol, max_iters=20)
+        f_new, g_new = _objective_grad(chain, how, q_new, q_ref)
         ok = (f_new < f - 1e-12) & (r <= max(10 * tol, 1e-6))
         q = torch.where(ok[:, None], q_new, q)
+        f = torch.where(ok, f_new, f)
+        g = torch.where(ok[:, None], g_new, g)
+        J = torch.where(ok[:, None, None], J_new[:, :3], J)
         alpha = torch.where(ok, (alpha * 1.5).clamp(max=how.step), alpha * 0.5)
         if float(alpha.max()) < 1e-4:
             break
@@ -568,13 +619,42 @@ def clearance_posture(
     how: ClearanceIK,
     generator: torch.Generator | None = None,
     tol: float = 1e-7,
-    max_iters: int = 500,
+    max_iters: int = 100,
     max_jump: float | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The clearest posture reaching one position, searched from many starts in one batch.
+    """The clearest posture reaching one position (`clearance_postures` of one target).
 
-    IK of `target` from `q_seed` and from ``how.starts`` random configurations, each then
-    moved in the null space (`ClearanceIK`). The posture with the best score wins:
+    Args:
+        chain, how, generator, tol, max_iters, max_jump: as in `clearance_postures`.
+        target: (3,) end-effector position [m], base frame.
+        q_seed: (D,) configuration to stay near [rad].
+
+    Returns:
+        q (D,) [rad], its smallest sphere clearance () [m], its position residual () [m],
+        and the largest smallest-clearance of all postures searched () [m].
+    """
+    q, clear, res, best = clearance_postures(
+        chain, target.reshape(1, 3), q_seed.reshape(1, -1), how, generator, tol, max_iters, max_jump
+    )
+    return q[0], clear[0], res[0], best[0]
+
+
+def clearance_postures(
+    chain: KinematicChain,
+    targets: torch.Tensor,
+    q_seed: torch.Tensor,
+    how: ClearanceIK,
+    generator: torch.Generator | None = None,
+    tol: float = 1e-7,
+    max_iters: int = 100,
+    max_jump: float | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The clearest posture reaching each of G positions, searched from many starts in one
+    batch.
+
+    IK of every target from its seed and from the same ``how.starts`` random
+    configurations, each solution then moved in the null space (`ClearanceIK`). The
+    posture with the best score wins:
 
         score = min(c, how.goal) - how.distance_cost * |q - q_seed|
 
@@ -583,54 +663,91 @@ def clearance_posture(
     the seed's branch where that branch is clear, and pays for a jump to another branch
     only with clearance (1 rad of joint change against ``distance_cost`` metres): a far
     clear branch makes the conditioned ProMP swing through its joint limits (measured).
+    After ``how.screen`` descent steps only the ``how.keep`` best-scoring candidates of
+    each target (and its seed's own) descend further: the others' scores no longer
+    change the choice (measured on the pick-and-place boxes, docs/design-notes.md).
 
     Args:
         chain: the robot.
-        target: (3,) end-effector position [m], base frame.
-        q_seed: (D,) configuration to stay near [rad].
+        targets: (G, 3) end-effector positions [m], base frame.
+        q_seed: (D,) or (G, D) configurations to stay near [rad].
         how: the clearance objective.
         generator: randomness of the starts.
-        tol, max_iters: of the DLS solves.
-        max_jump: consider only postures within this joint distance of `q_seed` [rad]
+        tol, max_iters: of the DLS solves from the starts (a start that has not reached its
+            target in `max_iters` iterations is dropped).
+        max_jump: consider only postures within this joint distance of the seed [rad]
             (Euclidean over the joints), and the seed's own descended posture; None: any.
 
     Returns:
-        q (D,) [rad], its smallest sphere clearance () [m], its position residual () [m],
-        and the largest smallest-clearance of all postures searched () [m] (> 0: some
-        posture reaching the target keeps the whole arm clear, even if not the chosen one).
+        q (G, D) [rad], their smallest sphere clearance (G,) [m], their position residuals
+        (G,) [m], and for each target the largest smallest-clearance of all postures
+        searched (G,) [m] (> 0: some posture reaching the target keeps the whole arm
+        clear, even if not the chosen one).
     """
     if generator is None:
-        generator = torch.Generator(device=q_seed.device).manual_seed(0)
-    seed = q_seed.reshape(1, -1)
-    cand = torch.cat([seed, _random_starts(chain, how.starts, generator, seed)])  # (1+S, D)
-    tgt = target.reshape(1, 3).expand(cand.shape[0], 3)
-    cand, r, _, _ = solve_ik(chain, tgt, cand, tol=tol, max_iters=max_iters)
-    solved = r <= r.min().clamp_min(max(10 * tol, 1e-6))
-    cand, tgt = cand[solved], tgt[solved]
+        generator = torch.Generator(device=targets.device).manual_seed(0)
+    G = targets.shape[0]  # noqa: N806
+    seeds = q_seed.reshape(-1, q_seed.shape[-1]).expand(G, -1)  # (G, D)
+    starts = _random_starts(chain, how.starts, generator, seeds)  # (S, D), one set for all
+    S1 = how.starts + 1  # noqa: N806
+    cand = torch.cat([seeds[:, None], starts[None].expand(G, -1, -1)], 1).reshape(G * S1, -1)
+    group = torch.arange(G, device=targets.device).repeat_interleave(S1)  # (G * S1,)
+    cand, r, _, _ = solve_ik(chain, targets[group], cand, tol=tol, max_iters=max_iters)
+    r = r.reshape(G, S1)
+    thresh = r.amin(-1, keepdim=True).clamp_min(max(10 * tol, 1e-6))
+    solved = (r <= thresh).reshape(-1)
+    lo, hi = chain.limits
+    lo, hi = lo.to(cand), hi.to(cand)
+
+    def scores(q, g, own):
+        with torch.no_grad():
+            _, c = how.objective(chain, q, None)
+        inside = torch.minimum(q - lo, hi - q).amin(-1)  # (C,) [rad]
+        jump = (q - seeds[g]).norm(dim=-1)
+        score = c.clamp(max=how.goal) - how.distance_cost * jump
+        ok = inside >= how.limit_margin / 3
+        if max_jump is not None:
+            ok &= jump <= max_jump
+        return torch.where(ok | own, score, score - 1e3), c
+
+    keep = torch.nonzero(solved).reshape(-1)
+    cand, group = cand[keep], group[keep]
+    # the first solved candidate of each target (its seed's, if solved) always competes
+    own = torch.ones_like(group, dtype=torch.bool)
+    own[1:] = group[1:] != group[:-1]
     # each candidate stays near its own IK solution (the continuity term): the hinge's soft
     # tail would otherwise let the descent wander far through the null space (measured: a
     # Huber hinge without it moved B's goal postures so far that the conditioned ProMPs'
     # jerk ratio rose from 2-4 to 9-24)
-    cand = _null_space_descent(chain, tgt, cand, how, cand.clone(), 3 * how.iterations, tol)
-    with torch.no_grad():
-        _, c = how.objective(chain, cand, None)
-    lo, hi = chain.limits
-    inside = torch.minimum(cand - lo.to(cand), hi.to(cand) - cand).amin(-1)  # (C,) [rad]
-    score = c.clamp(max=how.goal) - how.distance_cost * (cand - seed).norm(dim=-1)
-    ok = inside >= how.limit_margin / 3
-    if max_jump is not None:
-        ok &= (cand - seed).norm(dim=-1) <= max_jump
-    ok[0] = True  # the seed's own (descended) posture always competes
-    score = torch.where(ok, score, score - 1e3)
-    best = int(score.argmax())
-    res = _error(chain, cand[best : best + 1], tgt[:1], None, 0.0)[1][0]
-    return cand[best], c[best], res, c.max()
+    ref = cand.clone()
+    total = 3 * how.iterations
+    screen = min(how.screen, total)
+    cand = _null_space_descent(chain, targets[group], cand, how, ref, screen, tol)
+    score, c = scores(cand, group, own)
+    best = torch.full((G,), -math.inf, dtype=cand.dtype, device=cand.device)
+    best = best.scatter_reduce(0, group, c, "amax")
+    if total > screen:
+        kept = []
+        for g in range(G):
+            rows = torch.nonzero(group == g).reshape(-1)
+            top = score[rows].masked_fill(own[rows], math.inf).topk(min(how.keep, rows.numel()))
+            kept.append(rows[top.indices.sort().values])
+        kept = torch.cat(kept)
+        cand, group, own, ref = cand[kept], group[kept], own[kept], ref[kept]
+        cand = _null_space_descent(chain, targets[group], cand, how, ref, total - screen, tol)
+        score, c = scores(cand, group, own)
+        best = best.scatter_reduce(0, group, c, "amax")
+    pick = torch.stack(
+        [torch.nonzero(group == g).reshape(-1)[score[group == g].argmax()] for g in range(G)]
+    )
+    res = _error(chain, cand[pick], targets, None, 0.0)[1]
+    return cand[pick], c[pick], res, best
 
 
 def _clear_start(chain, target, q, how: ClearanceIK, generator, max_iters, tol):
     """(K, 3) first points, (K, D) their solutions from q0 -> (K, D) one clear branch."""
     K, D = q.shape
-    best, _, _, _ = clearance_posture(chain, target.mean(0), q[0], how, generator, tol, max_iters)
+    best, _, _, _ = clearance_posture(chain, target.mean(0), q[0], how, generator, tol)
     start, _, _, _ = solve_ik(
         chain, target, best.expand(K, D).clone(), tol=tol, max_iters=max_iters
     )

@@ -1,10 +1,10 @@
 """The ProMP stage in joint space (seed chapter 4 with a robot): `joint_promp_stage`
 conditions the joint-space ProMP on each goal: the clearest arm posture at the goal
-(`robots.ik.clearance_posture`), the end effector on the goal through the linearised forward
-kinematics (`condition_on_end_effector`), the optimisation's change of the demos carried
-over (`transfer_deformation`), the grasp at the start (`held_start`), and a re-optimisation
-against the whole arm where samples still collide (`refine_conditioned`). Why each step:
-docs/design-notes.md, "Robots in the tasks".
+(`robots.ik.clearance_postures`, all goals in one batch), the end effector on the goal
+through the linearised forward kinematics (`condition_on_end_effector`), the optimisation's
+change of the demos carried over (`transfer_deformation`), the grasp at the start
+(`held_start`), and a re-optimisation against the whole arm where samples still collide
+(`refine_conditioned`). Why each step: docs/design-notes.md, "Robots in the tasks".
 """
 
 from __future__ import annotations
@@ -236,31 +236,39 @@ def held_start(cfg, jt: JointTask) -> Tensor | None:
     return jt.task.demos.positions[:, 0].mean(0)
 
 
-def _toward_clear_goal(cfg, jt: JointTask, promp, final_q, goal: Tensor):
-    """`promp` conditioned (in joint space, std ``GOAL_POSTURE_STD``) on the clearest
-    posture that reaches `goal` within ``GOAL_MAX_JUMP`` of the optimised mean's last
-    posture (`robots.ik.clearance_posture`), and what the search found.
+def clear_goal_postures(cfg, jt: JointTask, final_q, goals: Tensor):
+    """The clearest posture reaching each goal within ``GOAL_MAX_JUMP`` of the optimised
+    mean's last posture (`robots.ik.clearance_postures`, all goals in one batch), and what
+    the search found.
+
+    Args:
+        cfg: the experiment `Config` (read: seed, robot.max_ik_residual).
+        jt: the `JointTask` (its problem has a `ClearanceIK`).
+        final_q: the optimised distribution in joint angles [rad].
+        goals: (G, dim) goal positions [world units].
 
     Returns:
-        (the ProMP, {"reachable": bool, "best_clearance": [world units], "goal_ik_error":
-        [world units]}); reachable means a posture within ``robot.max_ik_residual`` of the
-        goal whose spheres all keep a positive clearance exists.
+        (G, D) postures [rad], and per goal {"reachable": bool, "best_clearance": [world
+        units], "goal_ik_error": [world units]}; reachable means a posture within
+        ``robot.max_ik_residual`` of the goal whose spheres all keep a positive clearance
+        exists.
     """
-    from torch_demoopt.robots import clearance_posture
+    from torch_demoopt.robots import clearance_postures
 
-    prob = jt.joint
     g = torch.Generator(device=final_q.mean.device).manual_seed(cfg.seed)
-    target = jt.setup.base.to_base(goal.to(final_q.mean))
-    q_goal, _, res, best = clearance_posture(
-        jt.setup.robot, target, final_q.mean[-1], prob.clearance_ik, g, max_jump=GOAL_MAX_JUMP
+    targets = jt.setup.base.to_base(goals.to(final_q.mean))
+    q_goal, _, res, best = clearance_postures(
+        jt.setup.robot, targets, final_q.mean[-1], jt.joint.clearance_ik, g, max_jump=GOAL_MAX_JUMP
     )
-    found = {
-        "reachable": bool(best > 0) and float(res) <= cfg.robot.max_ik_residual,
-        "best_clearance": float(best),
-        "goal_ik_error": float(res),
-    }
-    moved = promp.condition(1.0, q_goal, sigma_obs=GOAL_POSTURE_STD**2)
-    return moved, found
+    found = [
+        {
+            "reachable": bool(b > 0) and float(r) <= cfg.robot.max_ik_residual,
+            "best_clearance": float(b),
+            "goal_ik_error": float(r),
+        }
+        for b, r in zip(best, res, strict=True)
+    ]
+    return q_goal, found
 
 
 def transfer_deformation(goal_demos, demos, optimised, fade: float = GOAL_SHIFT_FADE):
@@ -359,15 +367,22 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     if switch is not None:  # both boxes of a goal switch are conditioned on as well
         check_blend_goals(switch, jt.goals.shape[0])
         ids += [i for i in (switch["from"], switch["to"]) if i not in ids]
-    for i in ids:
+    postures = None
+    if float(pc.phase) == 1.0 and prob.clearance_ik is not None:
+        start = time.perf_counter()
+        postures, found = clear_goal_postures(cfg, jt, final_q, jt.goals[[i - 1 for i in ids]])
+        elapsed += time.perf_counter() - start
+    for n, i in enumerate(ids):
         key, goal = goal_key(i), jt.goals[i - 1]
         start = time.perf_counter()
         if float(pc.phase) == 1.0:
             # the demos given the goal (posture, then hand), with the optimised change
-            # carried over (`transfer_deformation`)
+            # carried over (`transfer_deformation`); the end first moved onto the clear
+            # goal posture (loosely: GOAL_POSTURE_STD)
             prior = demos
-            if prob.clearance_ik is not None:
-                prior, reach[key] = _toward_clear_goal(cfg, jt, demos, final_q, goal)
+            if postures is not None:
+                prior = demos.condition(1.0, postures[n], sigma_obs=GOAL_POSTURE_STD**2)
+                reach[key] = found[n]
             given = condition_on_end_effector(prior, jt.setup, goal, pc.observation_std, 1.0)
             moved = transfer_deformation(trajectory_gaussian(given, final_q.T), demos_q, final_q)
             prior = promp_from_distribution(moved, pc)
