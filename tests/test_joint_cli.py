@@ -242,6 +242,8 @@ def test_a_box_out_of_reach_is_said_and_marked(tmp_path):
     cond = read_metrics(run_dir)["conditioned"]
     assert cond["box_5"]["reachable"] is False and cond["box_5"]["best_clearance"] < 0
     assert cond["box_3"]["reachable"] is True and cond["box_3"]["best_clearance"] > 0
+    # no re-optimisation is spent where the search found no clear posture
+    assert cond["box_5"]["refined"] is False
     said = [line for line in (proc.stdout + proc.stderr).splitlines() if "out of reach" in line]
     assert len(said) == 1 and "box_5" in said[0] and "reachable = false" in said[0]
 

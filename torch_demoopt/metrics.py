@@ -104,8 +104,8 @@ joints, as `joint_metrics`' ``jerk_ratio``), ``end_std`` [rad]. With whole-arm-a
 ``robot.max_ik_residual`` of g keeps every sphere clear of the obstacles), its
 ``best_clearance`` and ``goal_ik_error`` [world units]; all three null without the search.
 ``refined``: whether p_g was re-optimised against the whole arm (it is when fewer than 0.99
-of 500 samples are collision-free or within the joint limits; null when
-``robot.refine_iterations`` = 0 or the goal is mid-motion).
+of 500 samples are collision-free or within the joint limits, unless the goal is out of
+reach; null when ``robot.refine_iterations`` = 0 or the goal is mid-motion).
 
 Task space with a robot (`task_ik_metrics`, keys `TASK_IK_KEYS`, added to the task-space
 keys): the optimised distribution's mean and ``robot.ik_samples`` samples mapped to joints

@@ -132,19 +132,41 @@ class RobotObstacleReward:
         Returns:
             (N, T) rewards <= 0 in q's dtype and device; 0 where every sphere keeps at
             least `safety_radius` from the obstacles (and from the other links).
+
+        With a gradient asked for (q requires grad), the configurations are first evaluated
+        without autograd, and the graph is built through those inside some margin only:
+        elsewhere the hinge and its gradient are exactly zero. Few configurations touch the
+        margin (2.8 % of those of a KUKA optimisation), so a gradient costs little more than
+        the forward pass (docs/design-notes.md, "Where a joint-space run's time goes").
         """
-        c = self.spheres.centers(q)  # (N, T, P, dim)
+        if not (q.requires_grad and torch.is_grad_enabled()):
+            return self._rewards(q)[0]
+        with torch.no_grad():
+            out, active = self._rewards(q)
+        idx = torch.nonzero(active, as_tuple=True)
+        # a zero of q's graph, so that the reward has a gradient (zero) with nothing active
+        out = out + 0.0 * q[..., 0]
+        if idx[0].numel():
+            out = out.index_put(idx, self._rewards(q[idx])[0])
+        return out
+
+    def _rewards(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(..., D) -> the rewards (...) and where a hinge is active, its input >= 0 (...)."""
+        c = self.spheres.centers(q)  # (..., P, dim)
         r = self.spheres.radii_like(c)
         eps = self.safety_radius
-        d = self.sdf(c).to(dtype=c.dtype, device=c.device) - r  # (N, T, P)
-        out = -self.weight * ((eps - d).clamp(min=0) / eps).sum(-1)  # (N, T)
+        d = self.sdf(c).to(dtype=c.dtype, device=c.device) - r  # (..., P)
+        gap = eps - d
+        out = -self.weight * (gap.clamp(min=0) / eps).sum(-1)  # (...)
+        active = (gap >= 0).any(-1)
         if self.self_pairs is not None and self.self_pairs.numel():
             pairs = self.self_pairs.to(c.device)
             i, j = pairs[:, 0], pairs[:, 1]
-            ds = (c[..., i, :] - c[..., j, :]).norm(dim=-1) - r[i] - r[j]  # (N, T, Q)
+            ds = (c[..., i, :] - c[..., j, :]).norm(dim=-1) - r[i] - r[j]  # (..., Q)
             m = self.self_margin
             out = out - self.self_collision_weight * ((m - ds).clamp(min=0) / m).sum(-1)
-        return out
+            active = active | (m - ds >= 0).any(-1)
+        return out, active
 
 
 def robot_collision_free(

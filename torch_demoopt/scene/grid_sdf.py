@@ -199,15 +199,10 @@ class GridSDF:
         # border padding reads a point beyond the box at its nearest point of the box
         d = F.grid_sample(inp, grid, mode="bilinear", padding_mode="border", align_corners=True)
         d = d.reshape(-1)  # (P,)
-        # the points outside the box (usually a few; a flat test: reductions over the short
-        # last axis are slow on CPU)
-        outside = torch.nonzero((u.abs() > 1.0).reshape(-1)).reshape(-1)
-        if outside.numel() > 0:  # add their distance to the box
-            beyond = torch.unique(outside // self.dim)
-            ub = u[beyond]
-            d = d.index_add(
-                0, beyond, torch.linalg.vector_norm((ub - ub.clamp(-1.0, 1.0)) / scale, dim=-1)
-            )
+        # the distance to the box (zero inside), for all points at once: a whole-arm batch
+        # has a third of its points outside (the base), where picking them out first cost
+        # twice as much; the norm's gradient at zero is zero
+        d = d + torch.linalg.vector_norm((u - u.clamp(-1.0, 1.0)) / scale, dim=-1)
         return d.reshape(batch).to(dtype=points.dtype, device=points.device)
 
     def gradient(self, points: torch.Tensor) -> torch.Tensor:

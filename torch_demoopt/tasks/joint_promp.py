@@ -316,8 +316,8 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
     goal with the optimised change carried over (`transfer_deformation`, module
     docstring). With ``robot.refine_iterations`` > 0 (and ``promp.phase`` = 1) each
     conditioned optimised ProMP with fewer than ``REFINE_BELOW`` of its samples clear and
-    within the limits is then re-optimised (`refine_conditioned`); its time counts into
-    ``condition_seconds``.
+    within the limits is then re-optimised (`refine_conditioned`), unless the clearance
+    search found its goal out of reach; its time counts into ``condition_seconds``.
 
     Args:
         cfg: the experiment `Config` (read: promp.*).
@@ -395,7 +395,11 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
             conditioned[key] = condition_on_end_effector(
                 conditioned[key], jt.setup, grasp, pc.observation_std, 0.0
             )
-        if refine:
+        # a goal no clear posture reaches is not refined: no re-optimisation clears the
+        # arm where the search found no clear posture (C's box 5: 9 s for 0.000 -> 0.000)
+        if refine and not reach.get(key, {}).get("reachable", True):
+            refined[key] = False
+        elif refine:
             check = prob.evaluate(
                 prob.normalization.gaussian_to_normalized(
                     trajectory_gaussian(conditioned[key], final_q.T)
