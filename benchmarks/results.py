@@ -31,6 +31,7 @@ REPORTS = (
     ("robustness.md", "Robustness: 431 letter scenes against CPMP and STOMP", "robustness.py"),
     ("pick_place.md", "Pick-and-place A-D, boxes 1-5 (task space)", "pick_place_table.py"),
     ("joint_space.md", "Joint space: KUKA iiwa 14 and the 2-link arm", "joint_space.py"),
+    ("kuka_boxes.md", "The KUKA picks up the ball: five boxes, seeds 0-1", "kuka_boxes.py"),
     ("planar_seeds.md", "The 2-link arm over seeds", "joint_space.py --planar-seeds"),
     ("letters.md", "Ten LASA letters, merges, recovery", "evaluate_letters.py"),
     ("compare_stomp.md", "Against STOMP on the letters", "compare_stomp.py"),
@@ -147,6 +148,23 @@ def summary_rows() -> list[list[str]]:
                 _span([r.get("variance_ratio_distant") for r in k.values()]),
                 _span([r["optimize_seconds"] for r in k.values()], "{:.0f}") + " s (optimisation)",
                 "`joint_space.md`",
+            ]
+        )
+    kb = _load("kuka_boxes.json")
+    if kb:
+        runs = [r for r in kb["runs"] if r["design"] == "default"]
+        boxes = [b for r in runs for b in r["boxes"].values() if b["reachable"]]
+        ends = [max(b["ee_goal_error"], b["ee_start_error"]) for b in boxes]
+        rows.append(
+            [
+                f"its ProMPs conditioned on boxes 1-5, seeds 0-1 ({len(boxes)} reachable; "
+                f"at the box and the grasp within {1e3 * max(ends):.1f} mm)",
+                f"min {min(b['collision_free_rate'] for b in boxes):.3f}",
+                "",
+                _span([b["jerk_ratio"] for b in boxes]) + " (joints)",
+                "",
+                _span([r["wall_seconds"] for r in runs], "{:.0f}") + " s (run, 5 boxes)",
+                "`kuka_boxes.md`",
             ]
         )
     ops = _load("promp_operations.json")

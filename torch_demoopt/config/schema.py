@@ -205,8 +205,8 @@ class RobotConfig:
         term at the conditioned goal (`goal_threshold` x ``promp.observation_std``), with
         the conditioned distribution itself as d and start (tasks/joint_promp.py
         `refine_conditioned`), run for the ProMPs of which fewer than 0.99 of 500 samples
-        are whole-arm collision-free and within the limits (``conditioned.box_k.refined``);
-        0 switches it off.
+        are whole-arm collision-free and within the limits (``conditioned.box_k.refined``)
+        and whose goal is reachable; 0 switches it off.
     clearance_ik: URDF chains: whole-arm-aware IK of the demonstrations
         (`robots.ik.ClearanceIK`): the grasp posture found by a clearance search over many
         starts and every posture moved in the arm's null space for a sphere clearance of
