@@ -605,8 +605,8 @@ def plot_promp_dofs(
     axes[-1, 0].set_xlabel("time step")
     axes[0, 0].legend(fontsize="x-small", ncol=2)
     fig.suptitle(
-        "ProMPs, mean ± 2σ per DoF: of the demonstrations, of the optimised "
-        "distribution, conditioned on the goals (x)"
+        "ProMPs, mean ± 2σ per DoF: of the demonstrations, of the optimised\n"
+        "distribution, and conditioned on the goals (x)"
     )
     return fig
 
