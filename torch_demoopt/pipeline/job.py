@@ -393,6 +393,17 @@ def task_space_robot(conf, setup, result, sdf, metrics: dict, device):
     return mapped
 
 
+#: rollouts of an iteration whose whole-arm eq.-3.2 cost is logged as cost/obstacle (joint
+#: space; an unbiased estimate of the mean over all of them, the rollouts being iid)
+COST_SAMPLES = 200
+
+
+def _first_samples(samples, n: int):
+    """The first n of an iteration's samples: (N, T, D) rollouts or (W, N, S, D) window
+    samples (the gaussian policy's independent windows)."""
+    return samples[:, :n] if samples.dim() == 4 else samples[:n]
+
+
 def run_joint(conf, task_problem, setup, run_dir: Path | None, config_dict: dict) -> RunOutput:
     """Space=joint: IK of the demos, whole-arm optimisation of the joint trajectories, joint
     metrics, figures and ``arm.gif``; writes the run directory (if any) like `run`."""
@@ -422,9 +433,15 @@ def run_joint(conf, task_problem, setup, run_dir: Path | None, config_dict: dict
             conf,
             prob.demo_dist,
             jt.reward_fn,  # whole-arm reward, plus the end-effector goal term (robot.goal_*)
-            # eq. 3.2's cost per iteration on the reward's own (float32) lookup of the field
+            # eq. 3.2's cost per iteration (a curve to watch), on the reward's own float32
+            # lookup of the field and the first COST_SAMPLES of the iteration's rollouts: all
+            # 1000 took 10 % of a KUKA optimisation
             lambda samples: robot_obstacle_cost(
-                prob.to_joint(samples), prob.spheres, prob.obstacle_reward.sdf, eps, T
+                prob.to_joint(_first_samples(samples, COST_SAMPLES)),
+                prob.spheres,
+                prob.obstacle_reward.sdf,
+                eps,
+                T,
             ),
             tb,
             device,
