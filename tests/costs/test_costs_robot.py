@@ -122,6 +122,29 @@ def test_margin_and_float32(spheres):
     torch.testing.assert_close(r32.double(), r64, atol=1e-3, rtol=1e-4)
 
 
+@pytest.mark.parametrize("lead", [(), (5,), (4, 3), (2, 2, 3)])
+def test_the_gradient_through_the_active_configurations_equals_the_full_one(spheres, lead):
+    """`RobotObstacleReward` builds its graph through the configurations with a sphere in the
+    margin only (the hinge is exactly zero elsewhere): rewards and gradients equal those of
+    the whole graph (`_rewards`), for any leading shape, also with nothing active."""
+    box = Scene([Box((0.42, 0.0, 0.46), (0.1, 0.3, 0.1))], dim=3, safety_radius=0.02)
+    reward = RobotObstacleReward(spheres, box.analytic_sdf, safety_radius=0.03)
+    g = torch.Generator().manual_seed(0)
+    q0 = q_horizontal() + 0.3 * torch.randn(*lead, 7, generator=g, dtype=F64)
+    for q in (q0, q0 + torch.tensor([2.0, 0, 0, 0, 0, 0, 0], dtype=F64)):  # some / none active
+        a = q.clone().requires_grad_(True)
+        b = q.clone().requires_grad_(True)
+        ra, (rb, _) = reward(a), reward._rewards(b)
+        assert ra.shape == tuple(lead)
+        (ga,) = torch.autograd.grad(ra.sum(), a)
+        (gb,) = torch.autograd.grad(rb.sum(), b)
+        torch.testing.assert_close(ra, rb, atol=0, rtol=0)
+        torch.testing.assert_close(ga, gb, atol=1e-12, rtol=0)
+    with torch.no_grad():
+        active = reward._rewards(q0)[1]
+    assert bool(active.any()) and (lead == () or not bool(active.all()))  # the case bites
+
+
 def test_self_collision_term(iiwa):
     sp = RobotSpheres(
         iiwa,

@@ -143,3 +143,32 @@ def test_one_batched_search_finds_each_targets_posture_as_its_own_search_does(ar
         assert float(clear[i]) == pytest.approx(float(ci), abs=2e-3)
         assert float(best[i]) >= float(clear[i]) > 0.02
         assert float(best[i]) == pytest.approx(float(bi), abs=2e-3)
+
+
+def test_no_targets_and_bad_narrowing(arm):
+    chain, spheres = arm
+    target, plain, sdf = elbow_blocked(arm)
+    how = ClearanceIK(lambda q: robot_clearance(q, spheres, sdf), starts=8)
+    q, clear, res, best = clearance_postures(chain, target[:0].reshape(0, 3), plain, how)
+    assert q.shape == (0, 7) and clear.numel() == res.numel() == best.numel() == 0
+    with pytest.raises(UserInputError, match="keep=0"):
+        clearance_postures(chain, target[None], plain, ClearanceIK(how.clearance, keep=0))
+
+
+def test_a_seed_that_misses_the_target_gives_way_to_the_nearest_solution(arm):
+    """max_jump protects the seed's branch; a seed that does not itself reach the target
+    earns no exemption from it: within the jump only solved postures compete, and with none
+    there the one nearest the seed is returned."""
+    chain, spheres = arm
+    target, plain, sdf = elbow_blocked(arm)
+    how = ClearanceIK(lambda q: robot_clearance(q, spheres, sdf), goal=0.06, starts=32)
+    lo, hi = chain.limits
+    seed = lo.to(F64) * 0.98  # every joint near its lower limit: far from any solution
+    g = torch.Generator().manual_seed(0)
+    q, _, res, _ = clearance_posture(chain, target, seed, how, g, max_iters=3, max_jump=0.5)
+    assert float(res) < 1e-6  # a posture that reaches the target, not the failed seed
+    free, _, _, _ = clearance_posture(
+        chain, target, seed, how, torch.Generator().manual_seed(0), max_iters=3
+    )
+    # with nothing within 0.5 rad, the nearest solution, not the clearest
+    assert float((q - seed).norm()) <= float((free - seed).norm()) + 1e-9

@@ -133,22 +133,26 @@ class RobotObstacleReward:
             (N, T) rewards <= 0 in q's dtype and device; 0 where every sphere keeps at
             least `safety_radius` from the obstacles (and from the other links).
 
-        With a gradient asked for (q requires grad), the configurations are first evaluated
-        without autograd, and the graph is built through those inside some margin only:
-        elsewhere the hinge and its gradient are exactly zero. Few configurations touch the
-        margin (2.8 % of those of a KUKA optimisation), so a gradient costs little more than
-        the forward pass (docs/design-notes.md, "Where a joint-space run's time goes").
+        With a gradient asked for (q requires grad) and no self-collision term, the
+        configurations are first evaluated without autograd, and the graph is built through
+        those with some sphere inside the margin only: elsewhere the hinge and its gradient
+        are exactly zero. Few configurations touch the margin (2.8 % of those of a KUKA
+        optimisation), so a gradient costs little more than the forward pass
+        (docs/design-notes.md, "Where a joint-space run's time goes").
         """
-        if not (q.requires_grad and torch.is_grad_enabled()):
+        # with self-collision on, nearly every configuration has some pair within its margin
+        # (neighbouring wrist links), and the pass without autograd would only add to it
+        if not (q.requires_grad and torch.is_grad_enabled()) or self.self_pairs is not None:
             return self._rewards(q)[0]
+        flat = q.reshape(-1, q.shape[-1])  # (B, D), any leading shape
         with torch.no_grad():
-            out, active = self._rewards(q)
-        idx = torch.nonzero(active, as_tuple=True)
+            out, active = self._rewards(flat)
+        idx = torch.nonzero(active).reshape(-1)
         # a zero of q's graph, so that the reward has a gradient (zero) with nothing active
-        out = out + 0.0 * q[..., 0]
-        if idx[0].numel():
-            out = out.index_put(idx, self._rewards(q[idx])[0])
-        return out
+        out = out + 0.0 * flat[:, 0]
+        if idx.numel():
+            out = out.index_put((idx,), self._rewards(flat[idx])[0])
+        return out.reshape(q.shape[:-1])
 
     def _rewards(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(..., D) -> the rewards (...) and where a hinge is active, its input >= 0 (...)."""

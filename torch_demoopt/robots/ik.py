@@ -528,7 +528,7 @@ class ClearanceIK:
     its nearer limit. Steps are projected on the null space, normalised to at most `step`
     rad, re-solved onto the target by DLS and kept only when f falls (a backtracking
     line search per point). The first point is searched from `starts` random
-    configurations as well as from q0, in one batch (`clearance_posture`); every
+    configurations as well as from q0, in one batch (`clearance_postures`); every
     trajectory then starts from the chosen posture, so that all demos lie on one branch.
 
     clearance: (B, D) joint angles [rad] -> (B, P) clearance of every sphere [m]
@@ -545,7 +545,7 @@ class ClearanceIK:
     screen: descent steps after which `clearance_postures` narrows the candidates.
     keep: candidates per target that descend past the screen.
     distance_cost: clearance one radian away from the seed posture must gain to be
-        chosen in `clearance_posture` [m/rad].
+        chosen in `clearance_postures` [m/rad].
     """
 
     clearance: object
@@ -664,7 +664,7 @@ def clearance_postures(
     only with clearance (1 rad of joint change against ``distance_cost`` metres): a far
     clear branch makes the conditioned ProMP swing through its joint limits (measured).
     After ``how.screen`` descent steps only the ``how.keep`` best-scoring candidates of
-    each target (and its seed's own) descend further: the others' scores no longer
+    each target, its seed's own among them, descend further: the others' scores no longer
     change the choice (measured on the pick-and-place boxes, docs/design-notes.md).
 
     Args:
@@ -676,7 +676,9 @@ def clearance_postures(
         tol, max_iters: of the DLS solves from the starts (a start that has not reached its
             target in `max_iters` iterations is dropped).
         max_jump: consider only postures within this joint distance of the seed [rad]
-            (Euclidean over the joints), and the seed's own descended posture; None: any.
+            (Euclidean over the joints), and the seed's own descended posture (when the
+            seed reaches the target); None: any. Where no posture qualifies, the one
+            nearest the seed is returned.
 
     Returns:
         q (G, D) [rad], their smallest sphere clearance (G,) [m], their position residuals
@@ -684,9 +686,16 @@ def clearance_postures(
         searched (G,) [m] (> 0: some posture reaching the target keeps the whole arm
         clear, even if not the chosen one).
     """
+    if how.keep < 1 or how.screen < 0:
+        raise UserInputError(
+            f"ClearanceIK: keep={how.keep} must be >= 1 and screen={how.screen} >= 0."
+        )
     if generator is None:
         generator = torch.Generator(device=targets.device).manual_seed(0)
     G = targets.shape[0]  # noqa: N806
+    if G == 0:
+        empty = targets.new_zeros(0)
+        return targets.new_zeros(0, chain.n_joints), empty, empty, empty
     seeds = q_seed.reshape(-1, q_seed.shape[-1]).expand(G, -1)  # (G, D)
     starts = _random_starts(chain, how.starts, generator, seeds)  # (S, D), one set for all
     S1 = how.starts + 1  # noqa: N806
@@ -696,6 +705,7 @@ def clearance_postures(
     r = r.reshape(G, S1)
     thresh = r.amin(-1, keepdim=True).clamp_min(max(10 * tol, 1e-6))
     solved = (r <= thresh).reshape(-1)
+    slot = torch.arange(G * S1, device=targets.device) % S1  # 0: the seed's own
     lo, hi = chain.limits
     lo, hi = lo.to(cand), hi.to(cand)
 
@@ -708,13 +718,12 @@ def clearance_postures(
         ok = inside >= how.limit_margin / 3
         if max_jump is not None:
             ok &= jump <= max_jump
-        return torch.where(ok | own, score, score - 1e3), c
+        # the others rank below every qualified posture, nearest to the seed first
+        return torch.where(ok | own, score, -1e3 - jump), c
 
     keep = torch.nonzero(solved).reshape(-1)
     cand, group = cand[keep], group[keep]
-    # the first solved candidate of each target (its seed's, if solved) always competes
-    own = torch.ones_like(group, dtype=torch.bool)
-    own[1:] = group[1:] != group[:-1]
+    own = slot[keep] == 0  # the seed's own posture (if it solved) always competes
     # each candidate stays near its own IK solution (the continuity term): the hinge's soft
     # tail would otherwise let the descent wander far through the null space (measured: a
     # Huber hinge without it moved B's goal postures so far that the conditioned ProMPs'
@@ -724,7 +733,7 @@ def clearance_postures(
     screen = min(how.screen, total)
     cand = _null_space_descent(chain, targets[group], cand, how, ref, screen, tol)
     score, c = scores(cand, group, own)
-    best = torch.full((G,), -math.inf, dtype=cand.dtype, device=cand.device)
+    best = torch.full((G,), -math.inf, dtype=c.dtype, device=c.device)
     best = best.scatter_reduce(0, group, c, "amax")
     if total > screen:
         kept = []
