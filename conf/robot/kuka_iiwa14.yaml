@@ -49,10 +49,11 @@ goal_weight: 100.0
 goal_threshold: 3.0
 goal_steps: [0, -1]
 goal_min_std: 0.005  # [m], added to the demos' spread at those steps
-# ProMP stage: re-optimise a conditioned ProMP against the whole-arm reward (iterations;
-# tasks/joint_promp.py refine_conditioned) when fewer than 0.99 of its samples are clear and
-# within the limits and the goal is reachable (conditioned.box_k.refined). Box 4 whole-arm c.-f. on C, when the
-# optimised ProMP itself was conditioned: 0.476 -> 0.999.
+# ProMP stage: re-optimise a conditioned ProMP against the whole-arm reward (at most these
+# iterations, done at the first iterate that clears the arm; tasks/joint_promp.py
+# refine_conditioned) when fewer than 0.99 of its samples are clear and within the limits
+# and the goal is reachable (conditioned.box_k.refined). Box 4 whole-arm c.-f. on C, when
+# the optimised ProMP itself was conditioned: 0.476 -> 0.999.
 refine_iterations: 30
 # Whole-arm-aware IK of the demonstrations (robots/ik.py ClearanceIK, issue 15): the grasp
 # posture from a clearance search over 256 starts, every demo posture moved in the arm's

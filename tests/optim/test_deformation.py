@@ -398,3 +398,30 @@ def test_inner_steps_grow_with_the_free_parameters():
         10,
         10,
     ]
+
+
+def test_stop_ends_the_run_with_that_iterate(d41):
+    """`optimize(stop=...)`: the first iterate for which stop() is true is returned as it
+    is (status "stopped"), not the average of the last block; the gaussian policy refuses
+    it."""
+    seen = []
+
+    def stop(q):
+        seen.append(q)
+        return len(seen) == 3
+
+    reward = circle_reward(d41.mean[20].tolist(), radius=0.4, eps=0.3)
+    res = optimize(
+        d41,
+        reward,
+        deformation_config(iterations=20),
+        WindowConfig(size="5"),
+        generator=torch.Generator().manual_seed(0),
+        stop=stop,
+    )
+    assert res.status == "stopped" and res.iterations == 3 and len(seen) == 3
+    assert_close(res.final.mean, seen[-1].mean, rtol=0, atol=1e-12)
+    assert_close(res.final.covariance, seen[-1].covariance, rtol=0, atol=1e-12)
+    assert float(res.final.kl(d41)) > 0  # it moved: the stop came mid-run
+    with pytest.raises(UserInputError, match="stop="):
+        optimize(d41, reward, OptimizerConfig(policy="gaussian"), stop=stop)

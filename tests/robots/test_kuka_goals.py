@@ -190,13 +190,15 @@ def _compose(overrides):
 
 def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_both_ends():
     """The demos' ProMP conditioned on box 4 runs the arm into setting B's wall;
-    `refine_conditioned` (at most 30 iterations) gets it clear and keeps the hand on the box
-    at the end and on the grasp at the start (issue 15)."""
+    `refine_conditioned` (at most 30 iterations, ended by the first iterate whose samples
+    clear the arm: `clears_the_arm`) gets it clear and keeps the hand on the box at the end
+    and on the grasp at the start (issue 15)."""
     from torch_demoopt.costs.joint_limits import clip_to_limits
     from torch_demoopt.costs.robot_obstacle import robot_collision_free
     from torch_demoopt.promp.pipeline import promp_from_distribution, trajectory_gaussian
     from torch_demoopt.tasks import build_joint_task, build_problem
     from torch_demoopt.tasks.joint_promp import (
+        clears_the_arm,
         condition_on_end_effector,
         held_start,
         refine_conditioned,
@@ -216,6 +218,8 @@ def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_both_ends():
         cfg, jt, conditioned, goal, torch.Generator().manual_seed(0), start=grasp
     )
     assert 1 <= result.iterations <= cfg.robot.refine_iterations == 30  # a cap
+    assert result.status == "stopped"  # by the check, before the cap
+    assert clears_the_arm(prob, result.final, cfg.seed)
     sdf = prob.base.sdf_in_base(prob.sdf)
     T = prob.demo_dist.T  # noqa: N806
 
@@ -230,6 +234,6 @@ def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_both_ends():
     free_before, _, _ = clear_and_end(conditioned)
     free_after, err_after, start_after = clear_and_end(refined)
     assert free_before < 0.1  # the conditioning alone goes through the wall (0.00)
-    assert free_after > 0.8  # measured 0.93 from this start, the demos' ProMP
+    assert free_after > 0.9  # 0.99 of the check's own 500 samples
     assert err_after < 0.01  # [m]: still at the box
     assert start_after < 0.01  # [m]: and still at the grasp

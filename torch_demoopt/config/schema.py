@@ -200,13 +200,14 @@ class RobotConfig:
     goal_steps: time steps of the goal term (negative from the end): [0, -1] = where the
         demos start (the grasp) and end (the drop).
     goal_min_std: std added to the demos' spread at the goal steps [world units].
-    refine_iterations: space=joint, ProMP stage: iterations of a warm-started
+    refine_iterations: space=joint, ProMP stage: most iterations of a warm-started
         re-optimisation of a conditioned ProMP against the whole-arm reward plus a goal
         term at the conditioned goal (`goal_threshold` x ``promp.observation_std``), with
         the conditioned distribution itself as d and start (tasks/joint_promp.py
         `refine_conditioned`), run for the ProMPs of which fewer than 0.99 of 500 samples
         are whole-arm collision-free and within the limits (``conditioned.box_k.refined``)
-        and whose goal is reachable; 0 switches it off.
+        and whose goal is reachable, and ended by the first iterate of which as many are
+        (`tasks.joint_promp.clears_the_arm`); 0 switches it off.
     clearance_ik: URDF chains: whole-arm-aware IK of the demonstrations
         (`robots.ik.ClearanceIK`): the grasp posture found by a clearance search over many
         starts and every posture moved in the arm's null space for a sphere clearance of

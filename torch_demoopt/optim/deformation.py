@@ -315,8 +315,10 @@ def optimize_deformation(
     progress: bool = False,
     project: Callable[[Tensor], Tensor] | None = None,
     time_budget: float | None = None,
+    stop: Callable[[TrajectoryGaussian], bool] | None = None,
 ):
     """Optimise q_theta (module docstring); returns (theta, family, history, status, it).
+    ``stop(q_theta) -> True`` after an iteration ends the run there with that iterate.
 
     Called by `optim.optimize.optimize` for ``config.policy == "deformation"``, which
     wraps the result into an `OptimizationResult`.
@@ -378,6 +380,9 @@ def optimize_deformation(
             "reward/free_fraction": float((r == 0).all(-1).double().mean()),
         }
         record_iteration(hist, stats, it, x, callback, bar if progress else None)
+        if stop is not None and stop(family.gaussian(theta)):
+            status = "stopped"
+            break
         # tol = 0 means: never converged, run every iteration
         if config.tol > 0 and (
             converged(hist, config.patience, config.tol)
@@ -394,7 +399,9 @@ def optimize_deformation(
                 status = "time_budget"
                 break
     bar.close()
-    if max(hist["reward/free_fraction"][-config.patience :]) == 0.0:
+    if status == "stopped":
+        pass  # the caller's criterion holds for this very iterate
+    elif max(hist["reward/free_fraction"][-config.patience :]) == 0.0:
         status, theta = "infeasible", best_theta
     elif status == "time_budget":
         theta = best_theta

@@ -150,7 +150,8 @@ class OptimizationResult:
     windows: the final window distributions, batch (W,).
     history: per-iteration tensors (iterations,), keyed by TensorBoard tag.
     status: "converged", "max_iterations", "time_budget" (stopped by `time_budget`; the
-        distribution whose rollouts scored the highest mean reward is returned),
+        distribution whose rollouts scored the highest mean reward is returned), "stopped"
+        (`optimize`'s ``stop`` said so: that iteration's distribution is returned),
         "unchanged" (a warm start with no window to re-optimise: `final` is `init`), or
         "infeasible" when not one rollout of the last
         `patience` iterations was free of penalties (meaningful for penalty rewards such as
@@ -278,6 +279,7 @@ def optimize(
     eta_init: Tensor | None = None,
     reoptimize: Tensor | None = None,
     time_budget: float | None = None,
+    stop: Callable[[TrajectoryGaussian], bool] | None = None,
 ) -> OptimizationResult:
     """Optimise a trajectory distribution to maximise reward while staying close to `demos`.
 
@@ -308,6 +310,10 @@ def optimize(
             their distribution under `init` (module docstring). Default: all windows.
         time_budget: wall-clock deadline [s] from the call: the loop stops (status
             "time_budget") when another iteration as long as the last one would pass it.
+        stop: policy=deformation only: called after every iteration with that iteration's
+            distribution; when it returns True the run ends there (status "stopped") and
+            returns that distribution (e.g. the refinement of a conditioned ProMP, done as
+            soon as its samples clear the arm).
     """
     config = config or OptimizerConfig()
     window = window or WindowConfig()
@@ -315,6 +321,10 @@ def optimize(
     _check_arguments(demos, config, window, merge, generator, init)
     if time_budget is not None and not (math.isfinite(time_budget) and time_budget > 0):
         raise UserInputError(f"time_budget={time_budget!r} must be a number of seconds > 0")
+    if stop is not None and config.policy != "deformation":
+        raise UserInputError(
+            f"stop= is supported with optimizer.policy=deformation only, not {config.policy!r}"
+        )
     T, D = demos.T, demos.D  # noqa: N806
     windows = validate(config, window, merge, T, D)
     W, S, N = windows.W, windows.size, config.samples  # noqa: N806
@@ -335,6 +345,7 @@ def optimize(
             reoptimize,
             time_budget,
             start_time,
+            stop,
         )
 
     q0 = init if init is not None else uncorrelated_start(demos, config.zeta)
@@ -535,6 +546,7 @@ def _optimize_deformation(
     reoptimize,
     time_budget,
     start_time,
+    stop=None,
 ) -> OptimizationResult:
     """optimizer.policy=deformation (`optim.deformation`), wrapped as an OptimizationResult:
     `windows` are the final distribution's windows, `merge.kind` is "deformation"."""
@@ -562,6 +574,7 @@ def _optimize_deformation(
         progress,
         project,
         time_budget,
+        stop,
     )
     final = _ordinary(family.gaussian(theta))
     starts = windows.starts.to(demos.mean.device)

@@ -116,8 +116,9 @@ def refine_conditioned(
     docstring).
 
     The conditioned ProMP's trajectory distribution p_g (T steps, normalised joints) is both
-    the start and the d of a short run of the optimiser (``robot.refine_iterations``
-    iterations, otherwise ``optimizer.*``, ``window.*``, ``merge.*``), whose reward is the
+    the start and the d of a short run of the optimiser (at most ``robot.refine_iterations``
+    iterations, otherwise ``optimizer.*``, ``window.*``, ``merge.*``; with the deformation
+    policy it ends at the first iterate that `clears_the_arm`), whose reward is the
     whole-arm obstacle and joint-limit reward plus a goal term at the last step: the end
     effector within ``robot.goal_threshold`` x ``promp.observation_std`` of `goal`, weight
     ``robot.goal_weight``. The KL to p_g keeps the result near the conditioned motion; p_g
@@ -172,6 +173,15 @@ def refine_conditioned(
 
     if generator is None:
         generator = torch.Generator(device=p_u.mean.device).manual_seed(cfg.seed)
+    # done as soon as an iterate passes the check that called for the refinement
+    # (`clears_the_arm`): the least change of the conditioned motion that clears the arm
+    stop = None
+    if cfg.optimizer.policy == "deformation":
+        seed = cfg.seed
+
+        def stop(q_u):
+            return clears_the_arm(prob, q_u, seed)
+
     result = optimize(
         p_u,
         reward,
@@ -181,6 +191,7 @@ def refine_conditioned(
         generator=generator,
         init=p_u,
         project=prob.project,
+        stop=stop,
     )
     return promp_from_distribution(prob.joint_distribution(result.final), cfg.promp), result
 
@@ -216,12 +227,22 @@ GOAL_MAX_JUMP = 1.0
 #: phase from which the optimised mean shift is faded out towards the end when it is
 #: carried over to a new goal (`transfer_deformation`): the end belongs to the goal
 GOAL_SHIFT_FADE = 0.5
-#: a conditioned ProMP is re-optimised (`refine_conditioned`, about 15 s for the KUKA) only
+#: a conditioned ProMP is re-optimised (`refine_conditioned`, 0.2-10 s for the KUKA) only
 #: when fewer than this share of REFINE_CHECK_SAMPLES samples are whole-arm collision-free
 #: or within the joint limits: with the transfer, 18 of 20 boxes of settings A-D (seed 0)
 #: needed none
 REFINE_BELOW = 0.99
 REFINE_CHECK_SAMPLES = 500
+
+
+def clears_the_arm(prob, g, seed: int) -> bool:
+    """Whether at least ``REFINE_BELOW`` of ``REFINE_CHECK_SAMPLES`` samples of `g` (a
+    distribution over `prob`'s normalised trajectories) are whole-arm collision-free and
+    within the joint limits: the test that calls for a refinement and ends it."""
+    check = prob.evaluate(
+        g, REFINE_CHECK_SAMPLES, torch.Generator(device=g.mean.device).manual_seed(seed)
+    )
+    return min(check["collision_free_rate"], check["joint_limit_rate"]) >= REFINE_BELOW
 
 
 def held_start(cfg, jt: JointTask) -> Tensor | None:
@@ -400,15 +421,12 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
         if refine and not reach.get(key, {}).get("reachable", True):
             refined[key] = False
         elif refine:
-            check = prob.evaluate(
+            refined[key] = not clears_the_arm(
+                prob,
                 prob.normalization.gaussian_to_normalized(
                     trajectory_gaussian(conditioned[key], final_q.T)
                 ),
-                REFINE_CHECK_SAMPLES,
-                torch.Generator(device=final_q.mean.device).manual_seed(cfg.seed),
-            )
-            refined[key] = (
-                min(check["collision_free_rate"], check["joint_limit_rate"]) < REFINE_BELOW
+                cfg.seed,
             )
             if refined[key]:
                 conditioned[key], _ = refine_conditioned(
