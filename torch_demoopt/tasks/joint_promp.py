@@ -31,6 +31,9 @@ __all__ = [
     "GOAL_SHIFT_FADE",
     "REFINE_BELOW",
     "REFINE_CHECK_SAMPLES",
+    "REFINE_DONE",
+    "clear_goal_postures",
+    "clears_the_arm",
     "condition_on_end_effector",
     "goal_configurations",
     "held_start",
@@ -180,7 +183,7 @@ def refine_conditioned(
         seed = cfg.seed
 
         def stop(q_u):
-            return clears_the_arm(prob, q_u, seed)
+            return clears_the_arm(prob, q_u, seed, REFINE_DONE)
 
     result = optimize(
         p_u,
@@ -233,16 +236,21 @@ GOAL_SHIFT_FADE = 0.5
 #: needed none
 REFINE_BELOW = 0.99
 REFINE_CHECK_SAMPLES = 500
+#: a refinement ends at the first iterate of which this share of those samples is clear and
+#: within the limits: above the share that calls for it, so that the result keeps a margin
+#: (B's box 1 at seed 0: stopped at 0.99 it measured 0.986 on other samples, at 0.998 0.997)
+REFINE_DONE = 0.998
 
 
-def clears_the_arm(prob, g, seed: int) -> bool:
-    """Whether at least ``REFINE_BELOW`` of ``REFINE_CHECK_SAMPLES`` samples of `g` (a
-    distribution over `prob`'s normalised trajectories) are whole-arm collision-free and
-    within the joint limits: the test that calls for a refinement and ends it."""
+def clears_the_arm(prob, g, seed: int, share: float = REFINE_BELOW) -> bool:
+    """Whether at least `share` of ``REFINE_CHECK_SAMPLES`` samples of `g` (a distribution
+    over `prob`'s normalised trajectories) are whole-arm collision-free and within the
+    joint limits: with ``REFINE_BELOW`` the test that calls for a refinement, with
+    ``REFINE_DONE`` the one that ends it."""
     check = prob.evaluate(
         g, REFINE_CHECK_SAMPLES, torch.Generator(device=g.mean.device).manual_seed(seed)
     )
-    return min(check["collision_free_rate"], check["joint_limit_rate"]) >= REFINE_BELOW
+    return min(check["collision_free_rate"], check["joint_limit_rate"]) >= share
 
 
 def held_start(cfg, jt: JointTask) -> Tensor | None:
