@@ -604,9 +604,10 @@ def plot_promp_dofs(
         ax.set_ylabel(labels[d])
     axes[-1, 0].set_xlabel("time step")
     axes[0, 0].legend(fontsize="x-small", ncol=2)
+    crosses = " (x)" if goals else ""  # joint space: the goals are hand positions, not drawn
     fig.suptitle(
         "ProMPs, mean ± 2σ per DoF: of the demonstrations, of the optimised\n"
-        "distribution, and conditioned on the goals (x)"
+        f"distribution, and conditioned on the goals{crosses}"
     )
     return fig
 
