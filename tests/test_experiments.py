@@ -1,13 +1,13 @@
 """The reproduction presets (conf/experiment/*.yaml) and the toy demo sources they use.
 
 Every preset is composed with Hydra's compose API (``+experiment=<name>``) and checked for
-what it promises, then run end to end through experiments/optimize.py on a tiny setting
-(2 iterations, 40 samples, a coarse grid, sweeps cut to two jobs by giving the swept key
-on the command line, which replaces the preset's values) so that none rots.
-Presets that set ``method`` (STOMP) skip until the config schema has that key and
-experiments/optimize.py dispatches to torch_demoopt/tasks/stomp_run.py.
+what it promises, then run end to end on a tiny setting (2 iterations, 40 samples, a
+coarse grid, sweeps cut to two jobs by giving the swept key, which replaces the preset's
+values) so that none rots: one preset's sweep as a Hydra multirun through
+experiments/optimize.py, read back by `collect_runs`; the other jobs in this process, as
+the script runs them.
 
-The end-to-end runs are subprocesses (~4 s of imports each, ~40 s in all): marked slow.
+The end-to-end runs are marked slow.
 """
 
 import json
@@ -212,6 +212,12 @@ def run_cli(args, cwd):
     return cli_helpers.run_cli(args, cwd=cwd, script=SCRIPT, timeout=600)
 
 
+#: the preset whose sweep runs as a real Hydra multirun through the script, read back by
+#: `collect_runs` (what experiments/summarize.py reads); the others run their swept jobs in
+#: this process (`cli_helpers.run_job`), as the multirun would, without its 3-4 s of imports
+MULTIRUN_PRESET = "fig_3_11_window"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", PRESETS)
 def test_preset_runs_end_to_end_on_a_tiny_setting(name, tmp_path):
@@ -220,16 +226,24 @@ def test_preset_runs_end_to_end_on_a_tiny_setting(name, tmp_path):
     sweep = TINY_SWEEP.get(name)
     out = tmp_path / "out"
     args = [f"+experiment={name}", *TINY, *TINY_EXTRA.get(name, [])]
-    if sweep:
+    if sweep and name == MULTIRUN_PRESET:
         # a swept key on the command line replaces the preset's values (BasicSweeper)
-        args.append(f"{sweep[0]}={','.join(sweep[1])}")
-        args.append(f"hydra.sweep.dir={out}")
+        proc = run_cli(
+            [*args, f"{sweep[0]}={','.join(sweep[1])}", f"hydra.sweep.dir={out}"], cwd=tmp_path
+        )
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        jobs = sorted(p for p in out.iterdir() if p.is_dir())
+    elif sweep:  # each job of the cut sweep, as the multirun would run it
+        jobs = [out / str(i) for i in range(len(sweep[1]))]
+        for job, value in zip(jobs, sweep[1], strict=True):
+            proc = cli_helpers.run_job(
+                [*args, f"{sweep[0]}={value}", f"hydra.run.dir={job}"], cwd=tmp_path
+            )
+            assert proc.returncode == 0, proc.stderr[-3000:]
     else:
-        args.append(f"hydra.run.dir={out}")
-    # a sweep needs Hydra's launcher (the script); one job runs in process, as the script's
-    runner = run_cli if sweep else cli_helpers.run_job
-    proc = runner(args, cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+        proc = cli_helpers.run_job([*args, f"hydra.run.dir={out}"], cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        jobs = [out]
 
     stomp = _sets_method(name)
     if stomp:
@@ -238,9 +252,8 @@ def test_preset_runs_end_to_end_on_a_tiny_setting(name, tmp_path):
         keys = STOMP_METRIC_KEYS
     else:
         keys = METRIC_KEYS
-    jobs = [out] if not sweep else sorted(p for p in out.iterdir() if p.is_dir())
     assert len(jobs) == (2 if sweep else 1)
-    for job in jobs:
+    for i, job in enumerate(jobs):
         metrics = json.loads((job / "metrics.json").read_text())
         assert tuple(k for k in metrics if k in keys) == keys
         assert metrics["iterations"] <= 2
@@ -249,7 +262,9 @@ def test_preset_runs_end_to_end_on_a_tiny_setting(name, tmp_path):
         for key, want in EXPECT[name].items():
             if not key.startswith("hydra.") and key != "task.points":
                 assert _get(raw["config"], key) == want, key
-    if sweep:
+        if sweep and sweep[0] in ("seed", "window.size"):  # the job ran the swept value
+            assert str(_get(raw["config"], sweep[0])) == sweep[1][i]
+    if sweep and name == MULTIRUN_PRESET:
         rows = collect_runs(out)  # what experiments/summarize.py reads
         key, values = sweep
         assert [str(r[key]) for r in rows] == values
