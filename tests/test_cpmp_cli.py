@@ -196,8 +196,9 @@ TINY = [
 
 
 def test_cli_method_cpmp_end_to_end(tmp_path):
+    """The entry point's job with method=cpmp (in this process: `cli_helpers.run_job`)."""
     run_dir = tmp_path / "run"
-    proc = run_cli([*TINY, f"hydra.run.dir={run_dir}"], cwd=tmp_path)
+    proc = run_job([*TINY, f"hydra.run.dir={run_dir}"], cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert tuple(metrics) == (*METRIC_KEYS, "units")

@@ -10,7 +10,7 @@ import math
 
 import pytest
 import torch
-from cli_helpers import run_cli
+from cli_helpers import run_cli, run_job
 
 from torch_demoopt.baselines.stomp import StompConfig, stomp
 from torch_demoopt.config.schema import Config
@@ -185,8 +185,9 @@ TINY = [
 
 
 def test_cli_method_stomp_end_to_end(tmp_path):
+    """The entry point's job with method=stomp (in this process: `cli_helpers.run_job`)."""
     run_dir = tmp_path / "run"
-    proc = run_cli([*TINY, f"hydra.run.dir={run_dir}"], cwd=tmp_path)
+    proc = run_job([*TINY, f"hydra.run.dir={run_dir}"], cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert tuple(metrics) == (*STOMP_METRIC_KEYS, "units")

@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 import torch
-from cli_helpers import TINY_PICK, run_cli
+from cli_helpers import TINY_PICK, run_job
 from torch.testing import assert_close
 from toys import circle_reward, toy_demos
 
@@ -332,11 +332,13 @@ def test_amax_one_is_accepted():
 
 
 def test_cli_runs_the_global_consensus(tmp_path):
+    """The entry point's job (in this process: `cli_helpers.run_job`) takes and keeps
+    the consensus settings."""
     run_dir = tmp_path / "run"
-    proc = run_cli(
-        [*TINY_PICK, "window.consensus=global", "window.amax=0.05", f"hydra.run.dir={run_dir}"]
+    proc = run_job(
+        [*TINY_PICK, "window.consensus=global", "window.amax=0.05", f"hydra.run.dir={run_dir}"],
+        cwd=tmp_path,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert (run_dir / "result.pt").exists()
-    saved = (run_dir / ".hydra" / "config.yaml").read_text()
-    assert "consensus: global" in saved and "amax: 0.05" in saved
+    window = torch.load(run_dir / "result.pt", weights_only=True)["config"]["window"]
+    assert window["consensus"] == "global" and window["amax"] == 0.05
