@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from cli_helpers import compose, run_cli, run_job
+from cli_helpers import compose, run_job
 from omegaconf import OmegaConf
 
 from torch_demoopt.metrics import (
@@ -177,7 +177,7 @@ def kuka_run(tmp_path_factory):
         "robot.refine_iterations=2",
         "promp.blend={from: 2, to: 4}",
     ]
-    proc = run_cli([*args, f"hydra.run.dir={run_dir}"], run_dir.parent)
+    proc = run_job([*args, f"hydra.run.dir={run_dir}"], run_dir.parent)
     assert proc.returncode == 0, proc.stderr
     return run_dir
 

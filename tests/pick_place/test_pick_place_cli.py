@@ -1,18 +1,16 @@
-"""experiments/optimize.py on a tiny pick-and-place config, end to end, in subprocesses
-(~4 s of imports each): the ProMP stage's metrics, result entries and figures."""
+"""experiments/optimize.py's job on a tiny pick-and-place config, end to end (in this
+process, `cli_helpers.run_job`): the ProMP stage's metrics, result entries and figures."""
 
 import json
 import math
-from pathlib import Path
 
 import pytest
 import torch
-from cli_helpers import run_cli, run_job
+from cli_helpers import run_job
 
 from torch_demoopt.metrics import CONDITIONED_KEYS, METRIC_KEYS
 from torch_demoopt.promp import ProMP
 
-SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "optimize.py"
 TINY = [
     "optimizer.iterations=3",
     "optimizer.samples=40",
@@ -29,7 +27,7 @@ def no_nan(token):
 @pytest.fixture(scope="module")
 def default_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("pp") / "run"
-    proc = run_cli([*TINY, "promp.condition_on=[2,4]", f"hydra.run.dir={run_dir}"], run_dir.parent)
+    proc = run_job([*TINY, "promp.condition_on=[2,4]", f"hydra.run.dir={run_dir}"], run_dir.parent)
     assert proc.returncode == 0, proc.stderr
     return run_dir
 
