@@ -127,6 +127,7 @@ def load_payload(run_dir: Path) -> dict:
     return torch.load(run_dir / "result.pt", weights_only=True)
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_metrics_apart_from_timing(runs):
     skipped: set[str] = set()
     a = without_time(json.loads((runs["a"] / "metrics.json").read_text()), "metrics", skipped)

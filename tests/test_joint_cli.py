@@ -182,6 +182,7 @@ def kuka_run(tmp_path_factory):
     return run_dir
 
 
+@pytest.mark.slow
 def test_kuka_joint_space_metrics_and_conditioning(kuka_run):
     m = read_metrics(kuka_run)
     assert tuple(m) == (*JOINT_METRIC_KEYS, "conditioned", "blend", "units")
@@ -217,6 +218,7 @@ def test_kuka_goal_switch_keeps_the_whole_arm_metrics_and_both_ends(kuka_run):
     assert set(raw["extra"]["promp"]["blended"]) == {"box_2_to_box_4"}
 
 
+@pytest.mark.slow
 def test_a_box_out_of_reach_is_said_and_marked(tmp_path):
     """Issue 15, part 3: C's obstacle blocks every arm posture that reaches box 5 (the
     clearance search's best is about -1.3 cm); the run still finishes, metrics.json marks the

@@ -63,6 +63,7 @@ def test_run_without_a_run_dir_writes_nothing(tmp_path, monkeypatch):
 
 
 @needs_lasa
+@pytest.mark.slow
 def test_run_equals_the_cli(tmp_path):
     """The snippet of the issue: the in-process metrics are the CLI's metrics.json."""
     cli_dir = tmp_path / "cli"

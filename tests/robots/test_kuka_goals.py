@@ -188,6 +188,7 @@ def _compose(overrides):
     return cfg
 
 
+@pytest.mark.slow
 def test_refining_the_conditioned_promp_clears_the_arm_and_keeps_both_ends():
     """The demos' ProMP conditioned on box 4 runs the arm into setting B's wall;
     `refine_conditioned` (at most 30 iterations, ended by the first iterate whose samples
