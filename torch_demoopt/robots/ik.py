@@ -736,21 +736,27 @@ def clearance_postures(
     best = torch.full((G,), -math.inf, dtype=c.dtype, device=c.device)
     best = best.scatter_reduce(0, group, c, "amax")
     if total > screen:
-        kept = []
-        for g in range(G):
-            rows = torch.nonzero(group == g).reshape(-1)
-            top = score[rows].masked_fill(own[rows], math.inf).topk(min(how.keep, rows.numel()))
-            kept.append(rows[top.indices.sort().values])
-        kept = torch.cat(kept)
+        order, rank = _ranked(group, score.masked_fill(own, math.inf))
+        kept = order[rank < how.keep].sort().values  # in their order, target by target
         cand, group, own, ref = cand[kept], group[kept], own[kept], ref[kept]
         cand = _null_space_descent(chain, targets[group], cand, how, ref, total - screen, tol)
         score, c = scores(cand, group, own)
         best = best.scatter_reduce(0, group, c, "amax")
-    pick = torch.stack(
-        [torch.nonzero(group == g).reshape(-1)[score[group == g].argmax()] for g in range(G)]
-    )
+    order, rank = _ranked(group, score)
+    pick = order[rank == 0]  # (G,) the best of each target
     res = _error(chain, cand[pick], targets, None, 0.0)[1]
     return cand[pick], c[pick], res, best
+
+
+def _ranked(group: torch.Tensor, score: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(C,) target of each candidate (sorted) and its score -> the candidates ordered target
+    by target, best score first within each (ties in their order), and the rank of each
+    there (0: its target's best)."""
+    order = score.argsort(descending=True, stable=True)
+    order = order[group[order].argsort(stable=True)]
+    g = group[order]
+    rank = torch.arange(g.numel(), device=g.device) - torch.searchsorted(g, g)
+    return order, rank
 
 
 def _clear_start(chain, target, q, how: ClearanceIK, generator, max_iters, tol):

@@ -180,10 +180,9 @@ def refine_conditioned(
     # (`clears_the_arm`): the least change of the conditioned motion that clears the arm
     stop = None
     if cfg.optimizer.policy == "deformation":
-        seed = cfg.seed
 
         def stop(q_u):
-            return clears_the_arm(prob, q_u, seed, REFINE_DONE)
+            return clears_the_arm(prob, q_u, cfg.seed, REFINE_DONE)
 
     result = optimize(
         p_u,
@@ -426,10 +425,8 @@ def joint_promp_stage(cfg, jt: JointTask, final, generator: torch.Generator | No
             )
         # a goal no clear posture reaches is not refined: no re-optimisation clears the
         # arm where the search found no clear posture (C's box 5: 9 s for 0.000 -> 0.000)
-        if refine and not reach.get(key, {}).get("reachable", True):
-            refined[key] = False
-        elif refine:
-            refined[key] = not clears_the_arm(
+        if refine:
+            refined[key] = reach.get(key, {}).get("reachable", True) and not clears_the_arm(
                 prob,
                 prob.normalization.gaussian_to_normalized(
                     trajectory_gaussian(conditioned[key], final_q.T)
